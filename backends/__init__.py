@@ -1,0 +1,1 @@
+"""Rod physics backends: ``cosserat`` (the native reference), ``exudyn`` and ``mujoco``."""

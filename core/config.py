@@ -1,0 +1,243 @@
+"""Run configuration: plain dataclasses, read from TOML, overridden from the command line.
+
+Each pluggable part is a :class:`Component` whose ``type`` names a registered implementation and
+whose ``options`` table is handed to it. Errors name the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from .cases import CaseSetSpec
+from .task import TaskSpec
+
+DEFAULT_CONFIG = Path(__file__).parent / "data" / "default.toml"
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field."""
+
+
+@dataclass
+class Component:
+    """A pluggable part: ``type`` picks the registered implementation, ``options`` configure it."""
+
+    type: str
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ExecutorConfig:
+    """Where embarrassingly parallel jobs run: serial, a local process pool, or Ray."""
+
+    type: str = "serial"
+    workers: int = 2
+    ray_address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.type not in ("serial", "process", "ray"):
+            raise ConfigError(f"executor.type={self.type!r} is not allowed; allowed: serial, process, ray")
+        if self.workers < 1:
+            raise ConfigError(f"executor.workers={self.workers} must be >= 1")
+
+
+@dataclass
+class RunConfig:
+    """Everything a run needs; written, resolved, beside its outputs."""
+
+    seed: int = 0
+    task: TaskSpec = field(default_factory=TaskSpec)
+    cases: CaseSetSpec = field(default_factory=CaseSetSpec)
+    backend: Component = field(default_factory=lambda: Component("cosserat"))
+    segmenter: Component = field(default_factory=lambda: Component("noisy"))
+    stage1: Component = field(default_factory=lambda: Component("servo"))
+    stage2: Component = field(default_factory=lambda: Component("expert"))
+    world_model: Component = field(default_factory=lambda: Component("none"))
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    output_dir: str = "runs"
+
+    def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise ConfigError(f"seed={self.seed} must be >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data view (tuples become lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self), default=list))
+
+
+COMPONENT_KINDS = {
+    "backend": "backends",
+    "segmenter": "perception",
+    "stage1": "policies",
+    "stage2": "policies",
+    "world_model": "world_models",
+}
+
+
+def _check_type(value: Any, hint: Any, path: str) -> Any:
+    origin = typing.get_origin(hint)
+    if hint is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _check_type(value, a, path)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if errors else f"{path}={value!r} is invalid")
+    if dataclasses.is_dataclass(hint):
+        return build(hint, value, path)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{path}={value!r} must be a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_check_type(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"{path}={value!r} must have {len(args)} entries")
+        return tuple(_check_type(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    if origin is dict or hint is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}={value!r} must be a table")
+        return dict(value)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{path}={value!r} must be a number")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}={value!r} must be an integer")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}={value!r} must be true or false")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}={value!r} must be a string")
+        return value
+    return value
+
+
+def build(cls: type, data: Any, path: str = "") -> Any:
+    """Build dataclass ``cls`` from nested plain data, checking keys and types at every level."""
+    if isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or 'config'} must be a table, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = set(data) - set(fields)
+    if unknown:
+        name = sorted(unknown)[0]
+        raise ConfigError(f"unknown field {_join(path, name)!r}; allowed: {', '.join(fields)}")
+    kwargs = {k: _check_type(v, hints[k], _join(path, k)) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{path or 'config'}: {exc}") from None
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value as a TOML literal (``3``, ``1.5``, ``true``, ``[1, 2]``, ``"s"``), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(data: dict, assignment: str) -> dict:
+    """Apply one ``key.sub=value`` assignment to plain config data."""
+    key, sep, value = assignment.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set {assignment!r} must look like key=value, e.g. backend.options.elements=40")
+    parts = key.strip().split(".")
+    node = data
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {assignment!r}: {p!r} is not a table")
+    node[parts[-1]] = parse_value(value.strip())
+    return data
+
+
+def load_config(
+    path: str | Path | None = None, overrides: list[str] | None = None, backend: str | None = None
+) -> RunConfig:
+    """Default config, merged with a TOML file, then ``--set`` overrides and ``--backend``."""
+    data = tomllib.loads(DEFAULT_CONFIG.read_text())
+    if path is not None:
+        p = Path(path)
+        if not p.exists():
+            raise ConfigError(f"config file {str(p)!r} does not exist")
+        try:
+            data = _merge(data, tomllib.loads(p.read_text()))
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+    for o in overrides or []:
+        data = apply_override(data, o)
+    if backend is not None:
+        data.setdefault("backend", {})["type"] = backend
+        data["backend"].setdefault("options", {})
+    return build(RunConfig, data)
+
+
+def validate_components(config: RunConfig, registry: Any) -> None:
+    """Check every component's ``type`` against the registry, naming the field and the allowed names."""
+    for attr, kind in COMPONENT_KINDS.items():
+        comp: Component = getattr(config, attr)
+        names = registry.names(kind)
+        if comp.type != "none" and comp.type not in names:
+            raise ConfigError(f"{attr}.type={comp.type!r} is not registered; allowed: {', '.join(names)}")
+
+
+def versions() -> dict[str, str]:
+    """Python, platform and the versions of every package a run depends on."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for pkg in ("rodforesight", "numpy", "scipy", "torch", "mujoco", "exudyn", "numba", "pluggy", "zarr",
+                "opencv-python-headless", "gymnasium"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def write_run_manifest(out_dir: str | Path, config: RunConfig | dict, command: str, **extra: Any) -> Path:
+    """Write ``config.json`` (resolved config, versions, command) beside a run's outputs."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = config.to_dict() if isinstance(config, RunConfig) else config
+    doc = {"command": command, "config": cfg, "versions": versions(), **extra}
+    path = out / "config.json"
+    path.write_text(json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n")
+    return path

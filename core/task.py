@@ -1,0 +1,242 @@
+"""The insertion task: rod, hole, grasp, contact, action spaces and success rules of both stages.
+
+Units follow the paper: millimetres and degrees for geometry, actions and tolerances; SI inside the
+physics backends. The hole frame has its origin at the centre of the hole's entry face, +y pointing
+into the hole; it is aligned with the world frame, whose gravity points along -z.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .materials import Material, get_material
+
+AXES = ("x", "y", "z")
+ACTION_NAMES = ("dx_mm", "dy_mm", "dz_mm", "rx_deg", "ry_deg", "rz_deg")
+
+
+def _positive(owner: str, name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{owner}.{name}={value!r} must be a positive finite number")
+
+
+@dataclass(frozen=True)
+class RodSpec:
+    """Rod geometry and discretisation (100 mm × 4 mm, 20 elements in the paper)."""
+
+    length_mm: float = 100.0
+    diameter_mm: float = 4.0
+    elements: int = 20
+
+    def __post_init__(self) -> None:
+        _positive("rod", "length_mm", self.length_mm)
+        _positive("rod", "diameter_mm", self.diameter_mm)
+        if not isinstance(self.elements, int) or self.elements < 2:
+            raise ValueError(f"rod.elements={self.elements!r} must be an integer >= 2")
+        if self.diameter_mm >= self.length_mm:
+            raise ValueError(f"rod.diameter_mm={self.diameter_mm} must be smaller than length_mm")
+
+    @property
+    def radius_mm(self) -> float:
+        """Section radius."""
+        return 0.5 * self.diameter_mm
+
+
+@dataclass(frozen=True)
+class HoleSpec:
+    """Blind cylindrical hole in a holder block; hole diameter = rod diameter + 2 × clearance."""
+
+    clearance_mm: float = 0.5
+    depth_mm: float = 20.0
+    holder_half_width_mm: float = 20.0  # block extent in x and z: [-w, w]
+    holder_depth_mm: float = 30.0  # block extent in y: [0, holder_depth]
+
+    def __post_init__(self) -> None:
+        for name in ("clearance_mm", "depth_mm", "holder_half_width_mm", "holder_depth_mm"):
+            _positive("hole", name, getattr(self, name))
+        if self.holder_depth_mm <= self.depth_mm:
+            raise ValueError(
+                f"hole.holder_depth_mm={self.holder_depth_mm} must exceed hole.depth_mm={self.depth_mm}"
+            )
+
+    def diameter_mm(self, rod_diameter_mm: float) -> float:
+        """Hole diameter for a rod of the given diameter."""
+        return rod_diameter_mm + 2.0 * self.clearance_mm
+
+
+@dataclass(frozen=True)
+class GraspSpec:
+    """The gripper holds a band of the rod; three band positions measured from the proximal end."""
+
+    band_mm: float = 10.0
+    locations_mm: tuple[float, ...] = (0.0, 15.0, 30.0)  # band start, from the proximal end
+
+    def __post_init__(self) -> None:
+        _positive("grasp", "band_mm", self.band_mm)
+        if len(self.locations_mm) != 3 or any(s < 0 for s in self.locations_mm):
+            raise ValueError(f"grasp.locations_mm={self.locations_mm!r} must be three values >= 0")
+
+    def band(self, grasp: int, rod: RodSpec) -> tuple[float, float]:
+        """Arc-length interval [s0, s1] (mm from the proximal end) held by the gripper."""
+        if grasp not in range(len(self.locations_mm)):
+            raise ValueError(f"grasp={grasp!r} is not a grasp location; allowed: 0, 1, 2")
+        s0 = self.locations_mm[grasp]
+        s1 = s0 + self.band_mm
+        if s1 >= rod.length_mm:
+            raise ValueError(f"grasp band [{s0}, {s1}] mm does not fit a {rod.length_mm} mm rod")
+        return s0, s1
+
+    def centre(self, grasp: int, rod: RodSpec) -> float:
+        """Arc length of the band centre, the point about which gripper rotations act."""
+        s0, s1 = self.band(grasp, rod)
+        return 0.5 * (s0 + s1)
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """Rod–hole contact: barrier stiffness scale and Coulomb friction (paper: 1e4 N/m, 0.20 / 0.15)."""
+
+    stiffness_n_per_m: float = 1e4
+    mu_static: float = 0.20
+    mu_dynamic: float = 0.15
+    activation_mm: float = 0.1  # barrier acts for surface gaps below this distance
+
+    def __post_init__(self) -> None:
+        _positive("contact", "stiffness_n_per_m", self.stiffness_n_per_m)
+        _positive("contact", "activation_mm", self.activation_mm)
+        if not (0 <= self.mu_dynamic <= self.mu_static):
+            raise ValueError(
+                f"contact.mu_dynamic={self.mu_dynamic} must lie in [0, mu_static={self.mu_static}]"
+            )
+
+
+@dataclass(frozen=True)
+class ActionBounds:
+    """Box bounds on a 6-D relative gripper motion [dx, dy, dz (mm), rx, ry, rz (deg)], hole frame."""
+
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.low) != 6 or len(self.high) != 6:
+            raise ValueError("action bounds need six low and six high values")
+        if any(lo > hi for lo, hi in zip(self.low, self.high, strict=True)):
+            raise ValueError(f"action bounds low={self.low} exceed high={self.high}")
+
+    @property
+    def low_array(self) -> np.ndarray:
+        """Lower bounds as an array."""
+        return np.asarray(self.low, dtype=float)
+
+    @property
+    def high_array(self) -> np.ndarray:
+        """Upper bounds as an array."""
+        return np.asarray(self.high, dtype=float)
+
+    def clip(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Clip an action (or a batch ``[..., 6]``) to the box; report whether anything was clipped.
+
+        Non-finite components are an error, not something to clip silently.
+        """
+        a = np.asarray(action, dtype=float)
+        if a.shape[-1] != 6:
+            raise ValueError(f"action must have 6 components {ACTION_NAMES}, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action has non-finite components: {a.tolist()}")
+        c = np.clip(a, self.low_array, self.high_array)
+        return c, bool(np.any(c != a))
+
+    def encode(self, action: np.ndarray) -> np.ndarray:
+        """Map actions affinely to [-1, 1] per component (degenerate components map to 0)."""
+        lo, hi = self.low_array, self.high_array
+        span = np.where(hi > lo, hi - lo, 1.0)
+        return np.where(hi > lo, 2.0 * (np.asarray(action) - lo) / span - 1.0, 0.0)
+
+    def decode(self, encoded: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`encode`."""
+        lo, hi = self.low_array, self.high_array
+        return lo + (np.asarray(encoded) + 1.0) * 0.5 * (hi - lo)
+
+
+@dataclass(frozen=True)
+class Stage1Spec:
+    """Bounded visual servo to the hand-off in front of the hole (paper Sec. Stage 1)."""
+
+    position_gain: float = 0.65
+    tilt_gain: float = 0.35
+    tilt_innovation_cap_deg: float = 1.0
+    servo_gain: float = 0.65
+    sigma_r_mm: float = 12.0
+    sigma_phi_deg: float = 15.0
+    tilt_deadband_deg: float = 0.5
+    target_depth_mm: float = -10.0
+    handoff_radial_mm: float = 1.5
+    handoff_depth_mm: float = 1.5
+    handoff_tilt_deg: float = 3.0
+    stationary_frames: int = 5
+    budget: int = 100
+    dt_s: float = 0.05
+    bounds: ActionBounds = field(
+        default_factory=lambda: ActionBounds((-1.0,) * 6, (1.0,) * 6)
+    )
+
+
+@dataclass(frozen=True)
+class Stage2Spec:
+    """Predictive insertion: planning horizons, budgets, bounds and the success rule."""
+
+    history: int = 2
+    proposals: int = 8
+    horizon: int = 16
+    execute: int = 4
+    budget: int = 160
+    recovery_budget: int = 10
+    dt_s: float = 0.05
+    success_depth_mm: float = 15.0
+    success_radial_mm: float = 0.5
+    success_tilt_deg: float = 2.0
+    bounds: ActionBounds = field(
+        default_factory=lambda: ActionBounds(
+            (-0.5, 0.0, -0.5, -1.0, -1.0, -1.0), (0.5, 0.25, 0.5, 1.0, 1.0, 1.0)
+        )
+    )
+
+    def __post_init__(self) -> None:
+        if not (1 <= self.execute <= self.horizon):
+            raise ValueError(f"stage2.execute={self.execute} must lie in [1, horizon={self.horizon}]")
+
+    def success(self, g: np.ndarray) -> bool:
+        """Depth ≥ 15 mm, radial ≤ 0.5 mm and tilt ≤ 2° (paper Table I)."""
+        g = np.asarray(g, dtype=float)
+        return bool(
+            g[2] >= self.success_depth_mm
+            and math.hypot(g[0], g[1]) <= self.success_radial_mm
+            and math.hypot(g[3], g[4]) <= self.success_tilt_deg
+        )
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Everything about the task that is not per case: rod, hole, grasp, contact, gravity, stages."""
+
+    rod: RodSpec = field(default_factory=RodSpec)
+    hole: HoleSpec = field(default_factory=HoleSpec)
+    grasp: GraspSpec = field(default_factory=GraspSpec)
+    contact: ContactSpec = field(default_factory=ContactSpec)
+    gravity_mps2: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    stage1: Stage1Spec = field(default_factory=Stage1Spec)
+    stage2: Stage2Spec = field(default_factory=Stage2Spec)
+
+    def with_diameter(self, diameter_mm: float) -> TaskSpec:
+        """The same task for a rod of another diameter (clearance kept)."""
+        from dataclasses import replace
+
+        return replace(self, rod=replace(self.rod, diameter_mm=float(diameter_mm)))
+
+    @staticmethod
+    def material(name: str) -> Material:
+        """Material by key (see :mod:`rodforesight.core.materials`)."""
+        return get_material(name)

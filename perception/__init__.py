@@ -1,0 +1,1 @@
+"""Cameras, rendering of semantic masks and depth, segmentation, and geometry reconstruction."""

@@ -1,0 +1,1 @@
+"""Built-in decision makers: Stage 1 servo, geometry expert, diffusion policy, world models."""
