@@ -111,7 +111,8 @@ def _check_type(value: Any, hint: Any, path: str) -> Any:
             return tuple(_check_type(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{path}={value!r} must have {len(args)} entries")
-        return tuple(_check_type(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_check_type(v, a, f"{path}[{i}]") for i, (v, a) in pairs)
     if origin is dict or hint is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{path}={value!r} must be a table")

@@ -32,7 +32,7 @@ class Material:
         for field in ("young", "density", "yield_stress"):
             value = getattr(self, field)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"Material {self.name!r}: {field}={value!r} must be a positive finite number")
+                raise ValueError(f"Material {self.name!r}: {field}={value!r} must be positive and finite")
         if not (-1.0 < self.poisson < 0.5):
             raise ValueError(f"Material {self.name!r}: poisson={self.poisson!r} must lie in (-1, 0.5)")
         if not (math.isfinite(self.hardening_modulus) and self.hardening_modulus >= 0):
