@@ -1,0 +1,232 @@
+"""The two-stage episode: Stage 1 servo to the hand-off, then Stage 2 chunked predictive insertion.
+
+Written against a :class:`Plant` (physics + perception behind two calls), so the same loop runs any
+backend, any perception stack and any Stage 1 / Stage 2 / world-model plugin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .backend import StepInfo
+from .cases import InsertionCase
+from .geometry import radial_error, tilt_error
+from .policy import ChunkPolicy, Frame, Stage1Controller, WorldModel, select_chunk
+from .task import TaskSpec
+
+
+class Plant(Protocol):
+    """Physics and perception: apply a motion, observe the result."""
+
+    def reset(self, case: InsertionCase, seed: int) -> Frame:
+        """Start from the case's initial configuration; the first frame."""
+
+    def apply(self, action: np.ndarray) -> tuple[Frame, StepInfo]:
+        """Execute one control interval and observe."""
+
+    def hold(self) -> Frame:
+        """Re-acquire an observation without moving (physics still settles for one interval)."""
+
+    def new_semantic_history(self) -> None:
+        """Forget tracking state (Stage 2 starts with a fresh semantic history)."""
+
+
+@dataclass
+class StepRecord:
+    """One control of an episode, for reports and data sets."""
+
+    stage: int
+    action: list[float]
+    true_g: list[float]
+    estimate: list[float] | None
+    valid: bool
+    converged: bool
+    contact_force_n: float
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one case: per-stage results, failure reason and the full step log."""
+
+    case_id: str
+    material: str
+    stage1_success: bool = False
+    stage1_steps: int = 0
+    handoff_true_g: list[float] | None = None
+    handoff_estimate: list[float] | None = None
+    stage2_success: bool = False
+    stage2_steps: int = 0
+    final_g: list[float] | None = None
+    failure: str | None = None
+    steps: list[StepRecord] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        """Overall success counts from the original initial condition."""
+        return self.stage1_success and self.stage2_success
+
+    @property
+    def handoff_radial_mm(self) -> float | None:
+        """True radial error at hand-off."""
+        return None if self.handoff_true_g is None else float(radial_error(self.handoff_true_g))
+
+    @property
+    def handoff_tilt_deg(self) -> float | None:
+        """True tilt error at hand-off."""
+        return None if self.handoff_true_g is None else float(tilt_error(self.handoff_true_g))
+
+    def to_dict(self, with_steps: bool = True) -> dict[str, Any]:
+        """JSON-ready view."""
+        d = asdict(self)
+        d.update(success=self.success, handoff_radial_mm=self.handoff_radial_mm,
+                 handoff_tilt_deg=self.handoff_tilt_deg)
+        if not with_steps:
+            d.pop("steps")
+        return d
+
+
+def _record(result: EpisodeResult, stage: int, action: np.ndarray, frame: Frame, info: StepInfo | None):
+    g = frame.info["geometry"].g
+    result.steps.append(StepRecord(
+        stage, [float(v) for v in action], [float(v) for v in g],
+        None if frame.estimate is None else [float(v) for v in frame.estimate], bool(frame.valid),
+        True if info is None else bool(info.converged),
+        0.0 if info is None else float(np.linalg.norm(info.contact_force_n)),
+    ))
+
+
+def run_stage1(plant: Plant, servo: Stage1Controller, task: TaskSpec, frame: Frame,
+               result: EpisodeResult) -> Frame:
+    """Servo until hand-off, the motion budget, or a solver failure; returns the last frame."""
+    spec = task.stage1
+    motions = controls = 0
+    while controls < 2 * spec.budget:
+        action = servo.act(frame)
+        if servo.handed_off:
+            result.stage1_success = True
+            result.handoff_true_g = [float(v) for v in frame.info["geometry"].g]
+            result.handoff_estimate = None if frame.estimate is None else [float(v) for v in frame.estimate]
+            break
+        if motions >= spec.budget:
+            result.failure = "stage1: motion budget exhausted"
+            break
+        moving = bool(np.any(action != 0))
+        if moving:
+            frame, info = plant.apply(action)
+            motions += 1
+        else:
+            frame, info = plant.apply(np.zeros(6))
+        controls += 1
+        _record(result, 1, action, frame, info)
+        if not info.converged:
+            result.failure = f"stage1: solver did not converge ({info.reason})"
+            break
+    else:
+        result.failure = "stage1: control budget exhausted"
+    result.stage1_steps = controls
+    return frame
+
+
+def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None, task: TaskSpec,
+               frame: Frame, rng: np.random.Generator, result: EpisodeResult) -> Frame:
+    """Propose K chunks, predict, select, execute H_e actions, re-observe; until success or a budget."""
+    spec = task.stage2
+    history: list[Frame] = [frame] if frame.valid else []
+    controls = recoveries = 0
+    while controls < spec.budget:
+        if spec.success(frame.info["geometry"].g):
+            result.stage2_success = True
+            break
+        if len(history) < spec.history:
+            if recoveries >= spec.recovery_budget:
+                result.failure = "stage2: recovery budget exhausted"
+                break
+            frame = plant.hold()
+            recoveries += 1
+            controls += 1
+            if frame.valid:
+                history.append(frame)
+            continue
+        chunks = policy.propose(history[-spec.history:], spec.proposals, rng)
+        chunks, _ = spec.bounds.clip(chunks)
+        index = 0
+        if world_model is not None and len(chunks) > 1:
+            predicted = world_model.predict(history[-spec.history:], chunks)
+            index = select_chunk(predicted, spec.execute)
+        for action in chunks[index, : spec.execute]:
+            frame, info = plant.apply(action)
+            controls += 1
+            _record(result, 2, action, frame, info)
+            if not info.converged:
+                result.failure = f"stage2: solver did not converge ({info.reason})"
+                break
+            if spec.success(frame.info["geometry"].g) or controls >= spec.budget:
+                break
+        if result.failure:
+            break
+        if frame.valid:
+            history.append(frame)
+        else:
+            history = history[:0]
+    else:
+        if spec.success(frame.info["geometry"].g):
+            result.stage2_success = True
+        else:
+            result.failure = "stage2: control budget exhausted"
+    result.stage2_steps = controls
+    return frame
+
+
+def run_episode(plant: Plant, case: InsertionCase, task: TaskSpec, servo: Stage1Controller,
+                policy: ChunkPolicy, world_model: WorldModel | None, seed: int,
+                lever_mm: float) -> EpisodeResult:
+    """Both stages from the case's initial configuration."""
+    import time
+
+    t0 = time.perf_counter()
+    result = EpisodeResult(case.id, case.material)
+    frame = plant.reset(case, seed)
+    context = {"task": task, "lever_mm": lever_mm, "case": case}
+    servo.reset(context)
+    frame = run_stage1(plant, servo, task, frame, result)
+    if result.stage1_success:
+        plant.new_semantic_history()
+        policy.reset(context)
+        frame = plant.hold()
+        frame = run_stage2(plant, policy, world_model, task, frame, np.random.default_rng(seed), result)
+    result.final_g = [float(v) for v in frame.info["geometry"].g]
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Success rates per stage and overall (every case in the overall denominator), failure reasons."""
+    n = len(results)
+    s1 = [r for r in results if r.stage1_success]
+    s2 = [r for r in s1 if r.stage2_success]
+    reasons: dict[str, int] = {}
+    for r in results:
+        if r.failure:
+            key = r.failure.split(" (")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    hr = [r.handoff_radial_mm for r in s1]
+    ht = [r.handoff_tilt_deg for r in s1]
+    return {
+        "cases": n,
+        "stage1_success": len(s1), "stage1_rate": len(s1) / n if n else 0.0,
+        "stage2_success": len(s2), "stage2_rate": len(s2) / len(s1) if s1 else 0.0,
+        "overall_rate": len(s2) / n if n else 0.0,
+        "median_handoff_radial_mm": float(np.median(hr)) if hr else None,
+        "median_handoff_tilt_deg": float(np.median(ht)) if ht else None,
+        "failures": reasons,
+        "per_material": {
+            m: {"cases": sum(r.material == m for r in results),
+                "overall_rate": float(np.mean([r.success for r in results if r.material == m]))}
+            for m in sorted({r.material for r in results})
+        },
+    }

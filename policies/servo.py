@@ -1,0 +1,122 @@
+"""Stage 1: the paper's bounded visual servo to a stationary hand-off in front of the hole.
+
+It acts on perception estimates only. Estimates are propagated with the commanded motion and
+smoothed (position gain 0.65, tilt gain 0.35, tilt innovation capped at 1°); the servo is
+proportional (gain 0.65) with axial attenuation α = exp[−(ρ/σ_r)² − (ψ/σ_φ)²] and a 0.5° tilt deadband;
+commands are bounded to [−1, 1] mm and [−1, 1]°. Hand-off: radial ≤ 1.5 mm, |d − d*| ≤ 1.5 mm,
+tilt ≤ 3°, then five consecutive valid frames with zero motion.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from rodforesight.core.policy import Frame
+from rodforesight.core.task import Stage1Spec, TaskSpec
+
+
+def lever_compensation(d_tip: np.ndarray, d_rot_deg: np.ndarray, lever: np.ndarray) -> np.ndarray:
+    """Gripper translation that moves the tip by ``d_tip`` while the gripper turns by ``d_rot_deg``.
+
+    A rigid rotation Δr about the gripper moves the tip by Δr × lever (lever = tip − gripper), so the
+    translation is Δtip − Δr × lever.
+    """
+    return np.asarray(d_tip) - np.cross(np.radians(d_rot_deg), lever)
+
+
+def bounded(vec: np.ndarray, limit: float) -> np.ndarray:
+    """Scale a vector uniformly so that no component exceeds ``limit`` (keeps its direction)."""
+    m = float(np.max(np.abs(vec)))
+    return vec if m <= limit else vec * (limit / m)
+
+
+def lever_from_estimate(g: np.ndarray, lever_mm: float) -> np.ndarray:
+    """Tip − gripper for a straight rod with the estimated tilt (hole frame, mm)."""
+    from rodforesight.core.geometry import tangent_from_tilt
+
+    return lever_mm * tangent_from_tilt(g[3], g[4])
+
+
+class Stage1Servo:
+    """The bounded visual servo (a Stage 1 controller)."""
+
+    def __init__(self, spec: Stage1Spec | None = None, **options: Any) -> None:
+        if options:
+            raise ValueError(f"stage1 servo takes no options, got {sorted(options)}")
+        self.spec = spec or Stage1Spec()
+        self.reset({})
+
+    def reset(self, context: dict[str, Any]) -> None:
+        """Clear the filter; ``context['lever_mm']`` is the gripper-to-tip distance along the rod."""
+        task: TaskSpec | None = context.get("task")
+        if task is not None:
+            self.spec = task.stage1
+        self.lever_mm = float(context.get("lever_mm", 80.0))
+        self.estimate: np.ndarray | None = None
+        self._last_tip_motion = np.zeros(3)  # predicted (x, d, z) change of the tip, hole frame
+        self._last_rotation = np.zeros(3)
+        self.settled = 0
+        self.motions = 0
+        self._handed_off = False
+
+    @property
+    def handed_off(self) -> bool:
+        """Whether five stationary valid frames inside the tolerances have been seen."""
+        return self._handed_off
+
+    def within_tolerance(self, g: np.ndarray) -> bool:
+        """Hand-off tolerances on an estimate."""
+        s = self.spec
+        return bool(np.hypot(g[0], g[1]) <= s.handoff_radial_mm
+                    and abs(g[2] - s.target_depth_mm) <= s.handoff_depth_mm
+                    and np.hypot(g[3], g[4]) <= s.handoff_tilt_deg)
+
+    def _filter(self, meas: np.ndarray) -> np.ndarray:
+        s = self.spec
+        if self.estimate is None:
+            return meas.copy()
+        prev = self.estimate
+        tip = self._last_tip_motion
+        pos_pred = prev[:3] + np.array([tip[0], tip[2], tip[1]])
+        tilt_pred = prev[3:] + np.array([self._last_rotation[0], self._last_rotation[2]])
+        pos = pos_pred + s.position_gain * (meas[:3] - pos_pred)
+        innov = meas[3:] - tilt_pred
+        n = float(np.linalg.norm(innov))
+        if n > s.tilt_innovation_cap_deg:
+            innov *= s.tilt_innovation_cap_deg / n
+        return np.concatenate([pos, tilt_pred + s.tilt_gain * innov])
+
+    def act(self, frame: Frame) -> np.ndarray:
+        """Filter the new estimate, then command the bounded servo motion (zero to hold/settle)."""
+        zero = np.zeros(6)
+        self._last_tip_motion = np.zeros(3)
+        self._last_rotation = np.zeros(3)
+        if not frame.valid or frame.estimate is None or not np.all(np.isfinite(frame.estimate)):
+            self.settled = 0
+            return zero
+        self.estimate = self._filter(np.asarray(frame.estimate, dtype=float))
+        g = self.estimate
+        if self.within_tolerance(g):
+            self.settled += 1
+            self._handed_off = self.settled >= self.spec.stationary_frames
+            return zero
+        self.settled = 0
+        return self._command(g)
+
+    def _command(self, g: np.ndarray) -> np.ndarray:
+        s = self.spec
+        rho, psi = float(np.hypot(g[0], g[1])), float(np.hypot(g[3], g[4]))
+        alpha = np.exp(-((rho / s.sigma_r_mm) ** 2) - (psi / s.sigma_phi_deg) ** 2)
+        d_tip = s.servo_gain * np.array([-g[0], alpha * (s.target_depth_mm - g[2]), -g[1]])
+        d_rot = np.zeros(3)
+        if psi > s.tilt_deadband_deg:
+            d_rot = s.servo_gain * np.array([-g[3], 0.0, -g[4]])
+        d_rot = bounded(d_rot, float(s.bounds.high[3]))
+        lever = lever_from_estimate(g, self.lever_mm)
+        d_pos = bounded(lever_compensation(d_tip, d_rot, lever), float(s.bounds.high[0]))
+        self._last_rotation = d_rot
+        self._last_tip_motion = d_pos + np.cross(np.radians(d_rot), lever)
+        self.motions += 1
+        return np.concatenate([d_pos, d_rot])
