@@ -7,6 +7,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
+
 from rodforesight.core.cases import (
     CaseFileError,
     CaseSetSpec,

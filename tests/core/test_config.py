@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from rodforesight.core.config import ConfigError, apply_override, load_config, parse_value, write_run_manifest
 
 

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from rodforesight.core.hookspecs import PluginSpec, hookimpl
 from rodforesight.core.registry import DISABLE_ENV, PluginError, Registry
 

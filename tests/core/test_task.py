@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rodforesight.core.geometry import (
     frame_from_tangent,
     g_from_tip,
