@@ -91,12 +91,16 @@ class Stage1Servo:
     def act(self, frame: Frame) -> np.ndarray:
         """Filter the new estimate, then command the bounded servo motion (zero to hold/settle)."""
         zero = np.zeros(6)
-        self._last_tip_motion = np.zeros(3)
-        self._last_rotation = np.zeros(3)
         if not frame.valid or frame.estimate is None or not np.all(np.isfinite(frame.estimate)):
+            if self.estimate is not None:  # dead-reckon the motion just executed
+                tip = self._last_tip_motion
+                self.estimate[:3] += np.array([tip[0], tip[2], tip[1]])
+                self.estimate[3:] += self._last_rotation[[0, 2]]
+            self._last_tip_motion, self._last_rotation = np.zeros(3), np.zeros(3)
             self.settled = 0
             return zero
         self.estimate = self._filter(np.asarray(frame.estimate, dtype=float))
+        self._last_tip_motion, self._last_rotation = np.zeros(3), np.zeros(3)
         g = self.estimate
         if self.within_tolerance(g):
             self.settled += 1
@@ -113,9 +117,10 @@ class Stage1Servo:
         d_rot = np.zeros(3)
         if psi > s.tilt_deadband_deg:
             d_rot = s.servo_gain * np.array([-g[3], 0.0, -g[4]])
-        d_rot = bounded(d_rot, float(s.bounds.high[3]))
+        d_rot = np.clip(d_rot, s.bounds.low_array[3:], s.bounds.high_array[3:])
         lever = lever_from_estimate(g, self.lever_mm)
-        d_pos = bounded(lever_compensation(d_tip, d_rot, lever), float(s.bounds.high[0]))
+        d_pos = lever_compensation(d_tip, d_rot, lever)
+        d_pos = np.clip(d_pos, s.bounds.low_array[:3], s.bounds.high_array[:3])
         self._last_rotation = d_rot
         self._last_tip_motion = d_pos + np.cross(np.radians(d_rot), lever)
         self.motions += 1
