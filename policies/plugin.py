@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from rodforesight.core.hookspecs import PluginSpec, hookimpl
 
-POLICIES: list[PluginSpec] = []
+POLICIES: list[PluginSpec] = [
+    PluginSpec("servo", "rodforesight.policies.servo:Stage1Servo",
+               "Stage 1 bounded visual servo on perception estimates (paper Sec. Stage 1)"),
+    PluginSpec("expert", "rodforesight.policies.expert:GeometryExpert",
+               "Stage 2 privileged geometry expert (demonstrations, reference Stage 2)"),
+]
 
 
 @hookimpl
