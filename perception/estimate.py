@@ -1,0 +1,331 @@
+"""Geometry estimation from semantic masks and calibrated depth (the paper's Stage 1 measurement).
+
+Every labelled pixel of both views is back-projected with its z-depth into the world (the cameras are
+calibrated; the wrist pose comes with the observation). Then:
+
+* **hole annulus** — holder pixels on the entry face give a plane fit (its normal is the hole axis);
+  the entry circle is fitted, with the known hole radius, to the midpoints of the face-plane
+  intersections of adjacent hole/holder pixel rays (the boundary lies between them);
+* **rod** — the rod points are ordered along their principal axis; the distal ``fit_length_mm`` is
+  fitted with a cylinder of the known radius (Gauss–Newton on a point and direction); the endpoint is
+  the farthest rod point along that axis (the flat distal face when it is visible). When the tip is
+  inside the hole and hidden, the endpoint is extrapolated along the fitted axis by the known arc length
+  from the grasp-band centre (the gripper pose is known);
+* **g** — the tip and axis expressed in the estimated hole frame (origin at the circle centre, +y along
+  the fitted axis, minimal rotation from the world axes) via :func:`core.geometry.g_from_tip`.
+
+Filtering over time is the controller's job; this returns one measurement per observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from rodforesight.core.geometry import frame_from_tangent, g_from_tip
+from rodforesight.core.task import TaskSpec
+
+from .observation import Observation, View
+from .scene import HOLDER, HOLE, ROD
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Fit settings: distal length of the cylinder fit, plane inlier band, minimum evidence."""
+
+    fit_length_mm: float = 30.0
+    plane_band_mm: float = 0.6
+    min_rod_points: int = 8
+    min_edge_points: int = 3
+    iterations: int = 8
+
+    def __post_init__(self) -> None:
+        if not self.fit_length_mm > 0:
+            raise ValueError(f"estimator.fit_length_mm={self.fit_length_mm!r} must be > 0")
+        if not self.plane_band_mm > 0:
+            raise ValueError(f"estimator.plane_band_mm={self.plane_band_mm!r} must be > 0")
+        for name in ("min_rod_points", "min_edge_points", "iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"estimator.{name}={getattr(self, name)!r} must be >= 1")
+
+
+@dataclass
+class Estimate:
+    """One geometry measurement: g relative to the estimated hole, and the fitted primitives (world, mm)."""
+
+    g: np.ndarray
+    valid: bool
+    reason: str | None = None
+    hole_centre: np.ndarray | None = None
+    hole_axis: np.ndarray | None = None
+    tip: np.ndarray | None = None
+    rod_axis: np.ndarray | None = None
+    tip_hidden: bool = False
+    counts: dict = field(default_factory=dict)
+
+
+def _invalid(reason: str, **counts) -> Estimate:
+    return Estimate(np.full(5, np.nan), False, reason, counts=counts)
+
+
+def _main_components(mask: np.ndarray, fraction: float) -> np.ndarray:
+    """The connected components of ``mask`` with at least ``fraction`` of the largest one's area."""
+    lab, n = ndimage.label(mask)
+    if n <= 1:
+        return mask
+    areas = np.bincount(lab.ravel())[1:]
+    keep = np.flatnonzero(areas >= fraction * areas.max()) + 1
+    return np.isin(lab, keep)
+
+
+def _points(view: View, mask: np.ndarray) -> np.ndarray:
+    rows, cols = np.nonzero(mask & (view.depth > 0))
+    return view.camera.back_project(rows, cols, view.depth[rows, cols])
+
+
+def _edge_pairs(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of hole pixels and of their 4-neighbouring holder pixels, pairwise."""
+    a_list, b_list = [], []
+    h, w = labels.shape
+    for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+        src = labels[max(0, -dr): h - max(0, dr), max(0, -dc): w - max(0, dc)]
+        dst = labels[max(0, dr): h - max(0, -dr), max(0, dc): w - max(0, -dc)]
+        r, c = np.nonzero((src == HOLE) & (dst == HOLDER))
+        r, c = r + max(0, -dr), c + max(0, -dc)
+        a_list.append(np.stack([r, c], -1))
+        b_list.append(np.stack([r + dr, c + dc], -1))
+    return np.concatenate(a_list), np.concatenate(b_list)
+
+
+def _ray_plane(view: View, rc: np.ndarray, p0: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Where the rays of pixels ``rc`` meet the plane (p0, n)."""
+    cam = view.camera
+    k = cam.intrinsics
+    q = np.stack([(rc[:, 1] + 0.5 - k.cx) / k.fx, (rc[:, 0] + 0.5 - k.cy) / k.fy, np.ones(len(rc))], -1)
+    d = q @ cam.rotation.T
+    t = ((p0 - cam.position) @ n) / (d @ n)
+    return cam.position + t[:, None] * d
+
+
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane: centroid and unit normal (smallest principal direction)."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    return c, vt[-1]
+
+
+def fit_circle_known_radius(uv: np.ndarray, radius: float, iterations: int = 10, robust: bool = True
+                            ) -> np.ndarray:
+    """Centre of a circle of known radius through 2-D points (Gauss–Newton from the median).
+
+    With ``robust``, points farther than max(0.3 R, 3 MAD) from the fitted circle are dropped and the
+    fit is repeated (spurious hole blobs next to the holder).
+    """
+    c = _circle_gn(uv, np.median(uv, axis=0), radius, iterations)
+    if robust and len(uv) > 5:
+        for _ in range(2):
+            res = np.abs(np.linalg.norm(uv - c, axis=1) - radius)
+            mad = np.median(res)
+            keep = res <= max(0.3 * radius, 3.0 * 1.4826 * mad)
+            if keep.sum() < 3 or keep.all():
+                break
+            uv = uv[keep]
+            c = _circle_gn(uv, c, radius, iterations)
+    return c
+
+
+def _circle_gn(uv: np.ndarray, c: np.ndarray, radius: float, iterations: int) -> np.ndarray:
+    for _ in range(iterations):
+        d = uv - c
+        rho = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
+        res = rho - radius
+        J = -d / rho[:, None]
+        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        c = c + step
+        if np.linalg.norm(step) < 1e-7:
+            break
+    return c
+
+
+def fit_cylinder(points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8,
+                 robust: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Robust :func:`fit_cylinder_ls`: points with residual above max(0.25 r, 3 MAD) are dropped, refit."""
+    q, t = fit_cylinder_ls(points, radius, axis0, iterations)
+    if robust and len(points) > 8:
+        for _ in range(2):
+            w = points - q
+            res = np.abs(np.linalg.norm(w - np.outer(w @ t, t), axis=1) - radius)
+            keep = res <= max(0.25 * radius, 3.0 * 1.4826 * np.median(res))
+            if keep.sum() < 6 or keep.all():
+                break
+            points = points[keep]
+            q, t = fit_cylinder_ls(points, radius, t, iterations)
+    return q, t
+
+
+def fit_cylinder_ls(points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Axis (point, unit direction) of a cylinder of known radius through surface points.
+
+    Gauss–Newton over a point moved in the plane normal to the axis and a direction tilted toward two
+    normal directions; the residual is the distance to the axis minus the known radius.
+    """
+    t = axis0 / np.linalg.norm(axis0)
+    q = points.mean(axis=0)
+    for _ in range(iterations):
+        e1 = np.cross(t, [1.0, 0.0, 0.0] if abs(t[0]) < 0.9 else [0.0, 0.0, 1.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(t, e1)
+        w = points - q
+        s = w @ t
+        perp = w - s[:, None] * t
+        rho = np.maximum(np.linalg.norm(perp, axis=1), 1e-9)
+        nrm = perp / rho[:, None]
+        res = rho - radius
+        # derivatives of rho w.r.t. q moves (e1, e2) and t tilts (toward e1, e2, scaled by s)
+        J = np.stack([-(nrm @ e1), -(nrm @ e2), -(nrm @ e1) * s, -(nrm @ e2) * s], -1)
+        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        q = q + step[0] * e1 + step[1] * e2
+        t = t + step[2] * e1 + step[3] * e2
+        t /= np.linalg.norm(t)
+        if np.linalg.norm(step) < 1e-8:
+            break
+    return q, t
+
+
+def tip_upper_bound(views: list[View], rod_masks: list[np.ndarray], q: np.ndarray, t: np.ndarray,
+                    radius: float, lower: float, window_mm: float = 10.0) -> float:
+    """Smallest arc position (along axis ``t`` from ``q``) that a non-rod pixel ray proves empty.
+
+    A ray that enters the fitted (infinite) cylinder unobstructed but does not see the rod passes only
+    beyond the tip, so the tip lies before the smallest axial position of its in-cylinder segment. With
+    the farthest rod point as the lower bound, the midpoint brackets the endpoint to sub-pixel accuracy.
+    Returns ``inf`` when no ray within ``window_mm`` past ``lower`` constrains it.
+    """
+    best = np.inf
+    for v, m in zip(views, rod_masks, strict=True):
+        origin, dirs = v.camera.rays()
+        sel = ~m
+        d = dirs[sel]
+        obs = v.depth[sel].astype(float)
+        w = origin - q
+        du, wu = d @ t, w @ t
+        dp = d - du[:, None] * t
+        wp = w - wu * t
+        a = np.einsum("ij,ij->i", dp, dp)
+        b = dp @ wp
+        c = wp @ wp - radius * radius
+        disc = b * b - a * c
+        ok = (disc > 0) & (a > 1e-12)
+        sq = np.sqrt(np.where(ok, disc, 0.0))
+        a_safe = np.where(ok, a, 1.0)
+        t1, t2 = (-b - sq) / a_safe, (-b + sq) / a_safe
+        free = ok & (t1 > 0) & ((obs <= 0) | (t1 < obs - 0.05))
+        te = np.where(obs > 0, np.minimum(t2, obs), t2)
+        s_in = np.minimum(wu + t1 * du, wu + te * du)
+        cand = s_in[free & (s_in > lower) & (s_in < lower + window_mm)]
+        if len(cand):
+            best = min(best, float(cand.min()))
+    return best
+
+
+class GeometryEstimator:
+    """Estimated g = [x, z, d, θx, θz] relative to the hole from an :class:`Observation`."""
+
+    def __init__(self, task: TaskSpec | None = None, **options) -> None:
+        self.task = task or TaskSpec()
+        self.config = EstimatorConfig(**options)
+
+    def estimate(self, obs: Observation, rod_diameter_mm: float | None = None, grasp: int | None = None
+                 ) -> Estimate:
+        """One measurement; ``valid`` is False (g NaN) when the evidence is insufficient."""
+        if not obs.valid:
+            return _invalid("observation invalid (tracking lost)")
+        cfg = self.config
+        diameter = float(rod_diameter_mm if rod_diameter_mm is not None else self.task.rod.diameter_mm)
+        r_rod = 0.5 * diameter
+        r_hole = 0.5 * self.task.hole.diameter_mm(diameter)
+        views = [obs.side, obs.wrist]
+        masks = [{k: _main_components(v.labels == k, f) for k, f in ((HOLDER, 0.5), (HOLE, 0.3), (ROD, 0.2))}
+                 for v in views]
+        holder = [_points(v, m[HOLDER]) for v, m in zip(views, masks, strict=True)]
+        hole = [_points(v, m[HOLE]) for v, m in zip(views, masks, strict=True)]
+        rod = np.concatenate([_points(v, m[ROD]) for v, m in zip(views, masks, strict=True)])
+        hole_all = np.concatenate(hole)
+        counts = {"rod": len(rod), "hole": len(hole_all), "holder": int(sum(len(h) for h in holder))}
+        if len(hole_all) == 0:
+            return _invalid("no hole pixels", **counts)
+        if len(rod) < cfg.min_rod_points:
+            return _invalid("too few rod pixels", **counts)
+        # --- entry-face plane from holder points near the hole
+        c0 = np.median(hole_all, axis=0)
+        hp = np.concatenate(holder)
+        near = hp[np.hypot(hp[:, 0] - c0[0], hp[:, 2] - c0[2]) < 4.0 * r_hole + 10.0]
+        if len(near) < 3:
+            return _invalid("too few holder points near the hole", **counts)
+        y0 = np.percentile(near[:, 1], 10)
+        face = near[np.abs(near[:, 1] - y0) < 3.0 * cfg.plane_band_mm]
+        if len(face) < 3:
+            return _invalid("holder face not visible", **counts)
+        p0, n = fit_plane(face)
+        for _ in range(2):
+            inl = near[np.abs((near - p0) @ n) < cfg.plane_band_mm]
+            if len(inl) >= 3:
+                p0, n = fit_plane(inl)
+        if n[1] < 0:
+            n = -n
+        # --- entry circle from hole/holder boundary midpoints
+        F = frame_from_tangent(n)  # columns: hole-frame x, y (= n), z in the world
+        mids = []
+        for v, m in zip(views, masks, strict=True):
+            lab = np.where(m[HOLE], HOLE, np.where(m[HOLDER], HOLDER, 0))
+            a, b = _edge_pairs(lab)
+            if len(a):
+                mids.append(0.5 * (_ray_plane(v, a, p0, n) + _ray_plane(v, b, p0, n)))
+        mids = np.concatenate(mids) if mids else np.zeros((0, 3))
+        counts["edge"] = len(mids)
+        if len(mids) >= cfg.min_edge_points:
+            uv = (mids - p0) @ F[:, [0, 2]]
+            cuv = fit_circle_known_radius(uv, r_hole)
+        else:
+            opening = np.concatenate([_ray_plane(v, np.argwhere(v.labels == HOLE), p0, n) for v in views])
+            cuv = ((opening - p0) @ F[:, [0, 2]]).mean(axis=0)
+        centre = p0 + F[:, 0] * cuv[0] + F[:, 2] * cuv[1]
+        # --- rod: principal axis, distal cylinder fit, endpoint
+        rc = rod.mean(axis=0)
+        _, _, vt = np.linalg.svd(rod - rc, full_matrices=False)
+        t = vt[0] if vt[0] @ n > 0 else -vt[0]
+        s = (rod - rc) @ t
+        q, tt = rc, t
+        for _ in range(2):
+            sel = rod[s >= s.max() - cfg.fit_length_mm]
+            if len(sel) < cfg.min_rod_points:
+                break
+            q, tt = fit_cylinder(sel, r_rod, tt, cfg.iterations)
+            if tt @ n < 0:
+                tt = -tt
+            s = (rod - q) @ tt
+        w = rod - q
+        res = np.abs(np.linalg.norm(w - np.outer(s, tt), axis=1) - r_rod)
+        inl = res <= max(0.25 * r_rod, 3.0 * 1.4826 * float(np.median(res)))
+        lower = float(s[inl].max()) if inl.any() else float(s.max())
+        rod_masks = [m[ROD] for m in masks]
+        upper = tip_upper_bound(views, rod_masks, q, tt, r_rod, lower)
+        tip = q + (0.5 * (lower + upper) if np.isfinite(upper) else lower) * tt
+        # hidden tip: visible end at the entry face, near the hole -> extrapolate by arc length
+        hidden = False
+        tip_h = F.T @ (tip - centre)
+        if tip_h[1] > -1.5 and np.hypot(tip_h[0], tip_h[2]) < r_hole + r_rod and grasp is not None:
+            grip = obs.extras.get("gripper_position")
+            if grip is not None:
+                grip = np.asarray(grip, dtype=float)
+                arc = self.task.rod.length_mm - self.task.grasp.centre(grasp, self.task.rod)
+                base = q + ((grip - q) @ tt) * tt
+                ext = base + arc * tt
+                if (ext - tip) @ tt > 0:
+                    tip, hidden = ext, True
+                    tip_h = F.T @ (tip - centre)
+        g = g_from_tip(tip_h, F.T @ tt)
+        return Estimate(g, True, None, centre, n, tip, tt, hidden, counts)

@@ -1,0 +1,20 @@
+"""Registers the built-in perception parts (renderer, segmenters, estimator) through the plugin hook."""
+
+from __future__ import annotations
+
+from rodforesight.core.hookspecs import PluginSpec, hookimpl
+
+
+@hookimpl
+def rodforesight_perception() -> list[PluginSpec]:
+    """Renderer ``raycast``, segmenters ``noisy`` and ``oracle``, estimator ``geometry``."""
+    return [
+        PluginSpec("raycast", "rodforesight.perception.render:RayCastRenderer",
+                   "renderer: exact ray casting of side + wrist semantic labels and z-depth"),
+        PluginSpec("noisy", "rodforesight.perception.segment:NoisySegmenter",
+                   "segmenter: seeded error model (jitter, blobs, swaps, lost tracking) + identity tracker"),
+        PluginSpec("oracle", "rodforesight.perception.segment:OracleSegmenter",
+                   "segmenter: exact rendered labels, always valid"),
+        PluginSpec("geometry", "rodforesight.perception.estimate:GeometryEstimator",
+                   "estimator: hole annulus + rod centreline fit from masks and depth -> g"),
+    ]

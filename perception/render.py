@@ -1,0 +1,233 @@
+"""Exact ray casting of the scene into per-camera semantic label images and metric depth.
+
+Primitives, intersected exactly per pixel-centre ray: the holder block (axis-aligned box) with its blind
+bore (rays entering the face inside the entry circle hit the bore wall or bottom: label *hole*), the rod as
+a chain of cylinders with spheres at the inner nodes and flat end faces, and the gripper as oriented boxes.
+The kernel is compiled with numba (cached on disk) and culls rod segments by bounding spheres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from rodforesight.core.geometry import Geometry
+from rodforesight.core.task import TaskSpec
+
+from .camera import Camera, side_camera, wrist_camera
+from .observation import Frames, View
+from .scene import GRIPPER, HOLDER, HOLE, ROD, GripperModel, Scene
+
+_INF = 1e30
+
+
+@numba.njit(cache=True)
+def _slab(o, d, lo, hi):
+    """Entry/exit parameters of a ray against an axis-aligned box and the entry axis (-1: miss)."""
+    tn, tf, axis = -_INF, _INF, -1
+    for k in range(3):
+        if abs(d[k]) < 1e-15:
+            if o[k] < lo[k] or o[k] > hi[k]:
+                return _INF, -_INF, -1
+        else:
+            t1 = (lo[k] - o[k]) / d[k]
+            t2 = (hi[k] - o[k]) / d[k]
+            if t1 > t2:
+                t1, t2 = t2, t1
+            if t1 > tn:
+                tn, axis = t1, k
+            if t2 < tf:
+                tf = t2
+    return tn, tf, axis
+
+
+@numba.njit(cache=True)
+def _cast(origin, dirs, nodes, radius, hole_c, hole_r, hole_depth, half_w, holder_depth,
+          box_c, box_r, box_h, labels, depth):
+    """Nearest hit per ray: writes labels (uint8) and z-depth (rays are z-scaled) in place."""
+    n_rays = dirs.shape[0]
+    n_seg = nodes.shape[0] - 1
+    seg_u = np.empty((n_seg, 3))
+    seg_len = np.empty(n_seg)
+    seg_mid = np.empty((n_seg, 3))
+    for k in range(n_seg):
+        L = 0.0
+        for a in range(3):
+            seg_u[k, a] = nodes[k + 1, a] - nodes[k, a]
+            L += seg_u[k, a] ** 2
+        L = math.sqrt(L)
+        seg_len[k] = L
+        for a in range(3):
+            seg_u[k, a] /= max(L, 1e-12)
+            seg_mid[k, a] = 0.5 * (nodes[k + 1, a] + nodes[k, a])
+    lo = np.array([hole_c[0] - half_w, hole_c[1], hole_c[2] - half_w])
+    hi = np.array([hole_c[0] + half_w, hole_c[1] + holder_depth, hole_c[2] + half_w])
+    o = origin
+    ob = np.empty(3)
+    db = np.empty(3)
+    blo = np.empty(3)
+    r2 = radius * radius
+    for i in range(n_rays):
+        d = dirs[i]
+        best = _INF
+        lab = 0
+        dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        # holder block and bore
+        tn, tf, axis = _slab(o, d, lo, hi)
+        if axis >= 0 and tn < tf and tn > 0:
+            px = o[0] + tn * d[0] - hole_c[0]
+            pz = o[2] + tn * d[2] - hole_c[2]
+            if axis == 1 and d[1] > 0 and px * px + pz * pz < hole_r * hole_r:
+                # inside the bore: exit through the wall or reach the bottom
+                wx, wz = o[0] - hole_c[0], o[2] - hole_c[2]
+                a = d[0] * d[0] + d[2] * d[2]
+                tb = (hole_c[1] + hole_depth - o[1]) / d[1]
+                th = tb
+                if a > 1e-15:
+                    b = wx * d[0] + wz * d[2]
+                    c = wx * wx + wz * wz - hole_r * hole_r
+                    disc = b * b - a * c
+                    if disc > 0:
+                        t2 = (-b + math.sqrt(disc)) / a
+                        if t2 < tb:
+                            th = t2
+                best, lab = th, HOLE
+            else:
+                best, lab = tn, HOLDER
+        # rod: cylinder bodies, inner joint spheres, flat end faces
+        for k in range(n_seg):
+            ocx = o[0] - seg_mid[k, 0]
+            ocy = o[1] - seg_mid[k, 1]
+            ocz = o[2] - seg_mid[k, 2]
+            rho = 0.5 * seg_len[k] + radius
+            b = ocx * d[0] + ocy * d[1] + ocz * d[2]
+            c = ocx * ocx + ocy * ocy + ocz * ocz - rho * rho
+            if b * b - dd * c < 0:
+                continue
+            ux, uy, uz = seg_u[k, 0], seg_u[k, 1], seg_u[k, 2]
+            wx, wy, wz = o[0] - nodes[k, 0], o[1] - nodes[k, 1], o[2] - nodes[k, 2]
+            du = d[0] * ux + d[1] * uy + d[2] * uz
+            wu = wx * ux + wy * uy + wz * uz
+            dpx, dpy, dpz = d[0] - du * ux, d[1] - du * uy, d[2] - du * uz
+            wpx, wpy, wpz = wx - wu * ux, wy - wu * uy, wz - wu * uz
+            a = dpx * dpx + dpy * dpy + dpz * dpz
+            if a > 1e-15:
+                bb = dpx * wpx + dpy * wpy + dpz * wpz
+                cc = wpx * wpx + wpy * wpy + wpz * wpz - r2
+                disc = bb * bb - a * cc
+                if disc >= 0:
+                    t = (-bb - math.sqrt(disc)) / a
+                    s = wu + t * du
+                    if t > 0 and t < best and s >= 0 and s <= seg_len[k]:
+                        best, lab = t, ROD
+            # end faces
+            if k == 0 or k == n_seg - 1:
+                for end in range(2):
+                    if (end == 0 and k != 0) or (end == 1 and k != n_seg - 1):
+                        continue
+                    sgn = -1.0 if end == 0 else 1.0
+                    nx, ny, nz = sgn * ux, sgn * uy, sgn * uz
+                    den = d[0] * nx + d[1] * ny + d[2] * nz
+                    if den < -1e-15:
+                        q = nodes[k + end]
+                        t = ((q[0] - o[0]) * nx + (q[1] - o[1]) * ny + (q[2] - o[2]) * nz) / den
+                        if t > 0 and t < best:
+                            ex = o[0] + t * d[0] - q[0]
+                            ey = o[1] + t * d[1] - q[1]
+                            ez = o[2] + t * d[2] - q[2]
+                            if ex * ex + ey * ey + ez * ez <= r2:
+                                best, lab = t, ROD
+        for k in range(1, n_seg):
+            ocx = o[0] - nodes[k, 0]
+            ocy = o[1] - nodes[k, 1]
+            ocz = o[2] - nodes[k, 2]
+            b = ocx * d[0] + ocy * d[1] + ocz * d[2]
+            c = ocx * ocx + ocy * ocy + ocz * ocz - r2
+            disc = b * b - dd * c
+            if disc >= 0:
+                t = (-b - math.sqrt(disc)) / dd
+                if t > 0 and t < best:
+                    best, lab = t, ROD
+        # gripper boxes
+        for k in range(box_c.shape[0]):
+            for a in range(3):
+                ob[a] = 0.0
+                db[a] = 0.0
+                for m in range(3):
+                    ob[a] += box_r[k, m, a] * (o[m] - box_c[k, m])
+                    db[a] += box_r[k, m, a] * d[m]
+                blo[a] = -box_h[k, a]
+            tn, tf, axis = _slab(ob, db, blo, box_h[k])
+            if axis >= 0 and tn < tf and tn > 0 and tn < best:
+                best, lab = tn, GRIPPER
+        if lab > 0:
+            labels[i] = lab
+            depth[i] = best
+
+
+@dataclass(frozen=True)
+class RendererConfig:
+    """Image size (square or (width, height)) of both views."""
+
+    resolution: int | tuple[int, int] = 64
+
+    def __post_init__(self) -> None:
+        res = self.resolution
+        sizes = [res] if isinstance(res, int) else list(res)
+        if len(sizes) not in (1, 2) or any(not isinstance(v, int) or not 8 <= v <= 2048 for v in sizes):
+            raise ValueError(f"renderer.resolution={res!r} must be an integer (or two) in [8, 2048]")
+
+
+class RayCastRenderer:
+    """Renders the side and wrist views of a backend geometry: semantic labels and z-depth (mm)."""
+
+    def __init__(self, task: TaskSpec | None = None, resolution: int | tuple[int, int] = 64,
+                 gripper: GripperModel | None = None) -> None:
+        self.task = task or TaskSpec()
+        self.config = RendererConfig(resolution)
+        self.gripper = gripper or GripperModel()
+        self.side = side_camera(self.config.resolution)
+
+    def cameras(self, scene: Scene) -> tuple[Camera, Camera]:
+        """The side camera and the wrist camera of this scene's gripper pose."""
+        return self.side, wrist_camera(scene.gripper_position, scene.gripper_rotation, self.config.resolution)
+
+    def scene(self, geometry: Geometry, hole_offset_mm=(0.0, 0.0, 0.0)) -> Scene:
+        """The world scene of a geometry."""
+        return Scene.build(self.task, geometry, hole_offset_mm, self.gripper)
+
+    def render(self, geometry: Geometry, hole_offset_mm=(0.0, 0.0, 0.0)) -> Frames:
+        """Both views of a geometry given in the hole frame, for a hole at ``hole_offset_mm``."""
+        scene = self.scene(geometry, hole_offset_mm)
+        views = {cam.name: render_view(cam, scene) for cam in self.cameras(scene)}
+        extras = {"gripper_position": scene.gripper_position.copy(),
+                  "gripper_rotation": scene.gripper_rotation.copy()}
+        return Frames(side=views["side"], wrist=views["wrist"], time_s=float(geometry.time_s), extras=extras)
+
+
+def render_view(camera: Camera, scene: Scene) -> View:
+    """Labels and depth of one camera (background: label 0, depth 0)."""
+    origin, dirs = camera.rays()
+    h, w = camera.shape
+    labels = np.zeros(h * w, dtype=np.uint8)
+    depth = np.zeros(h * w, dtype=np.float32)
+    _cast(
+        np.ascontiguousarray(origin, dtype=np.float64),
+        np.ascontiguousarray(dirs.reshape(-1, 3), dtype=np.float64),
+        np.ascontiguousarray(scene.rod_nodes, dtype=np.float64),
+        float(scene.rod_radius_mm),
+        np.ascontiguousarray(scene.hole_centre, dtype=np.float64),
+        float(scene.hole_radius_mm),
+        float(scene.hole_depth_mm),
+        float(scene.holder_half_width_mm),
+        float(scene.holder_depth_mm),
+        np.ascontiguousarray(scene.box_centres, dtype=np.float64),
+        np.ascontiguousarray(scene.box_rotations, dtype=np.float64),
+        np.ascontiguousarray(scene.box_halves, dtype=np.float64),
+        labels,
+        depth,
+    )
+    return View(camera=camera, labels=labels.reshape(h, w), depth=depth.reshape(h, w))

@@ -1,0 +1,197 @@
+"""Segmentation stage: stands in for SAM 3 + XMem behind a plugin interface.
+
+A segmenter turns rendered :class:`Frames` (exact labels) into an :class:`Observation`. ``oracle`` passes
+the labels through. ``noisy`` applies a seeded error model per view — boundary jitter, small blobs missed,
+spurious blobs added, whole components given the wrong identity, and tracking lost for a few frames
+(invalid observations) — followed by a temporal tracker that, like a video-object-segmentation memory,
+keeps identities across frames: each connected component takes the class it overlaps most in the
+previous tracked frame, new small components with no such overlap are dropped, and a small object
+missed for a frame is carried over from the previous one. A learned segmenter can replace either by
+registering another perception plugin with the same ``reset``/``segment`` methods.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .observation import Frames, Observation, View
+
+N_CLASSES = 5
+_NEIGHBOURS = np.array([(0, 1), (1, 0), (0, -1), (-1, 0)])
+
+
+class OracleSegmenter:
+    """Exact labels, always valid."""
+
+    name = "oracle"
+
+    def __init__(self, **options) -> None:
+        if options:
+            raise ValueError(f"segmenter 'oracle' takes no options, got {sorted(options)}")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to forget."""
+
+    def segment(self, frames: Frames) -> Observation:
+        """The rendered labels as the observation."""
+        return Observation(frames.side.copy(), frames.wrist.copy(), True, frames.time_s, dict(frames.extras))
+
+
+@dataclass(frozen=True)
+class NoisyConfig:
+    """Error model (probabilities per frame unless stated) and tracker settings; ``seed`` fixes the stream."""
+
+    boundary_flip_prob: float = 0.15  # per boundary pixel: take a random 4-neighbour's label
+    blob_miss_prob: float = 0.3  # per small component (area <= small_blob_px): removed
+    small_blob_px: int = 6
+    blob_add_rate: float = 0.3  # expected spurious blobs per view and frame (Poisson)
+    blob_radius_px: tuple[int, int] = (1, 2)
+    swap_prob: float = 0.03  # per view: one component relabelled to another class
+    lose_prob: float = 0.02  # per frame: tracking lost for 1..max_lost_frames frames
+    max_lost_frames: int = 3
+    depth_noise_mm: float = 0.0  # Gaussian z-depth noise on returns
+    tracking: bool = True
+    min_new_px: int = 8  # tracker: smallest unmatched component accepted after the first frame
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("boundary_flip_prob", "blob_miss_prob", "swap_prob", "lose_prob"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
+                raise ValueError(f"segmenter.{name}={v!r} must be a probability in [0, 1]")
+        for name in ("blob_add_rate", "depth_noise_mm"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
+                raise ValueError(f"segmenter.{name}={v!r} must be a finite number >= 0")
+        for name in ("small_blob_px", "max_lost_frames", "min_new_px"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"segmenter.{name}={v!r} must be an integer >= 1")
+        lo, hi = self.blob_radius_px
+        if not (1 <= lo <= hi):
+            raise ValueError(f"segmenter.blob_radius_px={self.blob_radius_px!r} must be 1 <= low <= high")
+
+
+def jitter_boundary(labels: np.ndarray, prob: float, rng: np.random.Generator) -> np.ndarray:
+    """Each pixel with a differently labelled 4-neighbour takes a random neighbour's label with ``prob``."""
+    h, w = labels.shape
+    pad = np.pad(labels, 1, mode="edge")
+    neigh = np.stack([pad[1 + dr: 1 + dr + h, 1 + dc: 1 + dc + w] for dr, dc in _NEIGHBOURS])
+    boundary = np.any(neigh != labels, axis=0)
+    flip = boundary & (rng.random((h, w)) < prob)
+    pick = rng.integers(0, 4, size=(h, w))
+    out = labels.copy()
+    out[flip] = np.take_along_axis(neigh, pick[None], 0)[0][flip]
+    return out
+
+
+def components(labels: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(class, boolean mask) of every 4-connected component of each non-background class."""
+    out = []
+    for c in range(1, N_CLASSES):
+        lab, n = ndimage.label(labels == c)
+        out.extend((c, lab == k) for k in range(1, n + 1))
+    return out
+
+
+class NoisySegmenter:
+    """Rendered labels through a seeded error model and a tracker that keeps identities."""
+
+    name = "noisy"
+
+    def __init__(self, **options) -> None:
+        self.config = NoisyConfig(**options)
+        self.reset(self.config.seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Fresh error stream and empty tracker memory (a new semantic history)."""
+        self.rng = np.random.default_rng(self.config.seed if seed is None else seed)
+        self._prev: dict[str, np.ndarray | None] = {"side": None, "wrist": None}
+        self._lost = 0
+        self.stats = {"frames": 0, "invalid": 0, "missed": 0, "added": 0, "swapped": 0, "dropped": 0,
+                      "carried": 0, "reassigned": 0}
+
+    # --- error model
+    def corrupt(self, labels: np.ndarray) -> np.ndarray:
+        """One view's labels with boundary jitter, missed and added blobs and an identity swap."""
+        cfg, rng = self.config, self.rng
+        out = jitter_boundary(labels, cfg.boundary_flip_prob, rng) if cfg.boundary_flip_prob else labels.copy()
+        if cfg.blob_miss_prob:
+            for _c, m in components(out):
+                if m.sum() <= cfg.small_blob_px and rng.random() < cfg.blob_miss_prob:
+                    out[m] = 0
+                    self.stats["missed"] += 1
+        h, w = out.shape
+        for _ in range(rng.poisson(cfg.blob_add_rate)):
+            r = int(rng.integers(cfg.blob_radius_px[0], cfg.blob_radius_px[1] + 1))
+            ci, cj = rng.integers(0, h), rng.integers(0, w)
+            ii, jj = np.ogrid[:h, :w]
+            out[(ii - ci) ** 2 + (jj - cj) ** 2 <= r * r] = int(rng.integers(1, N_CLASSES))
+            self.stats["added"] += 1
+        if cfg.swap_prob and rng.random() < cfg.swap_prob:
+            comps = components(out)
+            if comps:
+                c, m = comps[int(rng.integers(len(comps)))]
+                out[m] = int(rng.choice([k for k in range(1, N_CLASSES) if k != c]))
+                self.stats["swapped"] += 1
+        return out
+
+    # --- tracker
+    def track(self, labels: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
+        """Identity keeping against the previous tracked frame (first frame: accepted as is)."""
+        if prev is None:
+            return labels
+        out = np.zeros_like(labels)
+        grown = [ndimage.binary_dilation(prev == c, iterations=2) for c in range(N_CLASSES)]
+        for c, m in components(labels):
+            overlap = np.array([0] + [int((m & grown[k]).sum()) for k in range(1, N_CLASSES)])
+            if overlap.max() == 0:
+                if m.sum() < self.config.min_new_px:
+                    self.stats["dropped"] += 1
+                    continue
+                out[m] = c
+                continue
+            best = int(np.argmax(overlap))
+            if best != c and overlap[best] > 2 * overlap[c]:
+                self.stats["reassigned"] += 1
+                out[m] = best
+            else:
+                out[m] = c
+        for c in range(1, N_CLASSES):
+            was = prev == c
+            if not np.any(out == c) and 0 < was.sum() <= 4 * self.config.small_blob_px:
+                fill = was & (out == 0)
+                out[fill] = c
+                self.stats["carried"] += 1
+        return out
+
+    def segment(self, frames: Frames) -> Observation:
+        """The noisy, tracked observation of one synchronised frame pair."""
+        cfg = self.config
+        self.stats["frames"] += 1
+        if self._lost == 0 and cfg.lose_prob and self.rng.random() < cfg.lose_prob:
+            self._lost = int(self.rng.integers(1, cfg.max_lost_frames + 1))
+        views = {}
+        for name in ("side", "wrist"):
+            v: View = getattr(frames, name)
+            depth = v.depth.copy()
+            if cfg.depth_noise_mm:
+                hit = depth > 0
+                depth[hit] += self.rng.normal(0.0, cfg.depth_noise_mm, int(hit.sum())).astype(np.float32)
+            if self._lost:
+                views[name] = View(v.camera, np.zeros_like(v.labels), depth)
+                continue
+            lab = self.corrupt(v.labels)
+            if cfg.tracking:
+                lab = self.track(lab, self._prev[name])
+            self._prev[name] = lab
+            views[name] = View(v.camera, lab, depth)
+        valid = self._lost == 0
+        if not valid:
+            self._lost -= 1
+            self.stats["invalid"] += 1
+            self._prev = {"side": None, "wrist": None}  # re-initialised on reacquisition
+        return Observation(views["side"], views["wrist"], valid, frames.time_s, dict(frames.extras))
