@@ -1,0 +1,1 @@
+"""Native geometrically exact (Simo–Reissner / Cosserat) rod backend: the reference physics."""

@@ -1,0 +1,243 @@
+"""The discrete rod: element forces and tangents, inertia, contact, and the banded system of a batch.
+
+Unknowns per node: position r (3) and a spatial rotation increment θ (3), ordered node by node, so an
+element couples 12 consecutive unknowns and the global matrix is banded (half bandwidth 11). A batch of
+independent states is a block-diagonal system with the same bandwidth, solved in one banded call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...core.materials import Material
+from .contact import HoleGeometry, contact_forces
+from .kinematics import element_strain, expm, strain_matrix
+from .section import SectionLaw
+
+BW = 11  # half bandwidth of the nodal ordering
+
+
+@dataclass
+class Loads:
+    """Per-member loads and constraints of one solve (arrays with a leading batch axis)."""
+
+    fixed: np.ndarray  # [b, n_nodes] bool: node fully prescribed (position and rotation)
+    tip_force: np.ndarray | None = None  # [b, 3] N, dead load at the distal node
+    tip_moment: np.ndarray | None = None  # [b, 3] N·m, dead spatial moment at the distal node
+    load_factor: np.ndarray | None = None  # [b] scales tip loads and gravity (statics load steps)
+
+
+@dataclass
+class History:
+    """Committed quantities a backward-Euler substep starts from (leading batch axis)."""
+
+    x: np.ndarray  # [b, n, 3]
+    R: np.ndarray  # [b, n, 3, 3]
+    v: np.ndarray  # [b, n, 3]
+    w: np.ndarray  # [b, n, 3] spatial angular velocity
+    eps_p: np.ndarray  # [b, E, nf]
+    anchors: np.ndarray  # [b, S, 3]
+    normal_lag: np.ndarray  # [b, S]
+
+    def take(self, idx: np.ndarray) -> History:
+        """The members ``idx``."""
+        return History(*(getattr(self, f)[idx] for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")))
+
+
+class RodModel:
+    """Discretisation and parameters of one rod (material, diameter, mesh, holder)."""
+
+    def __init__(self, material: Material, length_m: float, radius_m: float, nodes_s: np.ndarray,
+                 hole: HoleGeometry | None, contact_k: float = 1e4, activation_m: float = 1e-4,
+                 friction_k: float = 1e5, mu_s: float = 0.2, mu_d: float = 0.15, friction: bool = True,
+                 samples: int = 4, rings: int = 6, sectors: int = 16, plastic: bool = True,
+                 gravity=(0.0, 0.0, -9.81), damping: float = 20.0) -> None:
+        self.material = material
+        self.length = length_m
+        self.radius = radius_m
+        self.s = np.asarray(nodes_s, float)
+        self.n = len(self.s)
+        self.E = self.n - 1
+        self.ell = np.diff(self.s)
+        self.section = SectionLaw(material, radius_m, rings, sectors, plastic)
+        self.nf = self.section.fibres.count
+        rho, A, I = material.density, self.section.area, self.section.inertia
+        lump = np.zeros(self.n)
+        lump[:-1] += 0.5 * self.ell
+        lump[1:] += 0.5 * self.ell
+        self.mass = rho * A * lump
+        self.rot_inertia = rho * np.outer(lump, [I, 2 * I, I])  # body frame, axis +y
+        self.xi0 = np.tile([0.0, 1.0, 0.0, 0.0, 0.0, 0.0], (self.E, 1))
+        self.hole = hole
+        self.contact_k, self.ghat = contact_k, activation_m
+        self.friction_k, self.mu_s, self.mu_d = friction_k, mu_s, mu_d
+        self.friction = friction
+        self.gravity = np.asarray(gravity, float)
+        self.damping = damping
+        # contact samples: k per element at u = j/k, plus the distal node on the last element
+        k = samples
+        u = np.tile(np.arange(k + 1) / k, (self.E, 1))
+        valid = np.ones((self.E, k + 1), bool)
+        valid[:-1, k] = False
+        self.sample_u, self.sample_valid = u, valid
+        self.S = int(valid.sum())
+        self.dofs = 6 * self.n
+        pq = np.arange(12)
+        self._band_rows = BW + pq[:, None] - pq[None, :]
+
+    # ------------------------------------------------------------------ helpers
+    def sample_points(self, x: np.ndarray) -> np.ndarray:
+        """Contact sample positions [b, S, 3] from nodal positions [b, n, 3]."""
+        u = self.sample_u[None, :, :, None]
+        p = (1.0 - u) * x[:, :-1, None, :] + u * x[:, 1:, None, :]
+        return p[:, self.sample_valid]
+
+    def _scatter_samples(self, vec: np.ndarray) -> np.ndarray:
+        """[b, S, ...] -> [b, E, k+1, ...] with zeros at invalid slots."""
+        out = np.zeros((vec.shape[0], self.E, self.sample_u.shape[1]) + vec.shape[2:])
+        out[:, self.sample_valid] = vec
+        return out
+
+    # ------------------------------------------------------------------ internal forces
+    def element_state(self, x, R, eps_p):
+        """Strains, stresses, section tangents and trial plastic strains of every element."""
+        ell = np.broadcast_to(self.ell, x.shape[:1] + self.ell.shape)
+        xi, psi, C, dr = element_strain(x[:, :-1], x[:, 1:], R[:, :-1], R[:, 1:], ell)
+        strain = xi - self.xi0
+        stress, D, eps_new = self.section.evaluate(strain, eps_p)
+        B = strain_matrix(R[:, :-1], psi, C, dr, ell)
+        return strain, stress, D, eps_new, B
+
+    def element_tangent(self, x, R, strain, stress, D, h_r: float = 1e-6):
+        """K_e = ∂(ℓ Bᵀ(σ + D Δξ))/∂q by central differences of the exact strain variation.
+
+        The section tangent D is exact (consistent with the return mapping); only the geometric part
+        is differentiated numerically, on kinematics alone (no section integration).
+        """
+        b, E = x.shape[0], self.E
+        ell = self.ell
+        h = np.concatenate([np.full(3, h_r * self.length), np.full(3, h_r)])
+        pert = np.zeros((24, 12))
+        for j in range(12):
+            pert[j, j] = h[j % 6]
+            pert[12 + j, j] = -h[j % 6]
+        xa = x[:, :-1, None, :] + pert[None, None, :, 0:3]
+        xb = x[:, 1:, None, :] + pert[None, None, :, 6:9]
+        Ra = expm(pert[:, 3:6])[None, None] @ R[:, :-1, None]
+        Rb = expm(pert[:, 9:12])[None, None] @ R[:, 1:, None]
+        L = np.broadcast_to(ell[None, :, None], (b, E, 24))
+        xi, psi, C, dr = element_strain(xa, xb, Ra, Rb, L)
+        Bp = strain_matrix(Ra, psi, C, dr, L)
+        sig = stress[:, :, None, :] + np.einsum("beij,bekj->beki", D, xi - self.xi0[None, :, None] - strain[:, :, None])
+        f = np.einsum("bekji,bekj->beki", Bp, sig) * ell[None, :, None, None]  # [b, E, 24, 12]
+        K = (f[:, :, :12] - f[:, :, 12:]) / (2.0 * h[np.arange(12) % 6])[None, None, :, None]
+        return np.swapaxes(K, -1, -2)  # K[p, q] = ∂f_p/∂q_q
+
+    # ------------------------------------------------------------------ full residual
+    def evaluate(self, x, R, hist: History, loads: Loads, dt: float | None, tangent: bool = True):
+        """Residual [b, dofs], band matrix [2·BW+1, b·dofs] (or None) and diagnostics of one iterate.
+
+        ``dt`` None means statics (no inertia, no damping). Prescribed nodes get identity rows.
+        """
+        b = x.shape[0]
+        strain, stress, D, eps_new, B = self.element_state(x, R, hist.eps_p)
+        fe = np.einsum("beji,bej->bei", B, stress) * self.ell[None, :, None]  # [b, E, 12]
+        F = np.zeros((b, self.n, 6))
+        scale = np.abs(fe[..., :3]).max((1, 2)) + np.abs(fe[..., 3:]).max((1, 2)) / np.mean(self.ell)
+        F[:, :-1] += fe[:, :, :6]
+        F[:, 1:] += fe[:, :, 6:]
+        lf = loads.load_factor if loads.load_factor is not None else np.ones(b)
+        # gravity and tip loads (dead loads)
+        F[:, :, :3] -= lf[:, None, None] * self.mass[None, :, None] * self.gravity
+        if loads.tip_force is not None:
+            F[:, -1, :3] -= lf[:, None] * loads.tip_force
+        if loads.tip_moment is not None:
+            F[:, -1, 3:] -= lf[:, None] * loads.tip_moment
+        diag = np.zeros((b, self.n, 6))
+        if dt is not None:
+            c = 1.0 / dt**2 + self.damping / dt
+            v_new = (x - hist.x) / dt
+            F[:, :, :3] += self.mass[None, :, None] * ((v_new - hist.v) / dt + self.damping * v_new)
+            diag[:, :, :3] += (self.mass * c)[None, :, None]
+            from .kinematics import logm
+
+            w_new = logm(R @ np.swapaxes(hist.R, -1, -2)) / dt
+            Is = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R)
+            F[:, :, 3:] += np.einsum("bnij,bnj->bni", Is, (w_new - hist.w) / dt + self.damping * w_new)
+        # contact
+        diag_info = {"min_gap": np.full(b, np.inf), "contact_force": np.zeros((b, 3)),
+                     "contact_count": np.zeros(b, int), "feasible": np.ones(b, bool), "force_scale": scale}
+        Kc = None
+        if self.hole is not None:
+            p = self.sample_points(x)
+            fc, hc, g, fn, sliding, nrm = contact_forces(
+                p, hist.anchors, hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag),
+                self.hole, self.contact_k, self.ghat, self.friction_k, self.mu_s, self.mu_d)
+            free_sample = self._sample_free(loads.fixed)
+            gm = np.where(free_sample, g, np.inf)
+            diag_info["min_gap"] = gm.min(-1)
+            diag_info["feasible"] = np.all(gm > 0, -1)
+            active = (g < self.ghat) & free_sample
+            diag_info["contact_count"] = active.sum(-1)
+            diag_info["contact_force"] = np.where(free_sample[..., None], fc, 0.0).sum(1)
+            diag_info.update(g=g, fn=np.where(free_sample, fn, 0.0), sliding=sliding, normal=nrm, points=p)
+            fc = np.where(np.isfinite(fc), fc, 0.0)
+            fs = self._scatter_samples(fc)  # [b, E, k+1, 3]
+            u = self.sample_u[None, :, :, None]
+            F[:, :-1, :3] -= ((1 - u) * fs).sum(2)
+            F[:, 1:, :3] -= (u * fs).sum(2)
+            if tangent:
+                hs = self._scatter_samples(np.where(np.isfinite(hc), hc, 0.0))
+                uu = self.sample_u[None, :, :, None, None]
+                Kc = np.zeros((b, self.E, 12, 12))
+                Kc[:, :, 0:3, 0:3] = ((1 - uu) ** 2 * hs).sum(2)
+                Kc[:, :, 0:3, 6:9] = ((1 - uu) * uu * hs).sum(2)
+                Kc[:, :, 6:9, 0:3] = Kc[:, :, 0:3, 6:9]
+                Kc[:, :, 6:9, 6:9] = (uu**2 * hs).sum(2)
+        diag_info["eps_p"] = eps_new
+        fixed = loads.fixed
+        F[fixed] = 0.0
+        res = F.reshape(b, -1)
+        if not tangent:
+            return res, None, diag_info
+        Ke = self.element_tangent(x, R, strain, stress, D)
+        if Kc is not None:
+            Ke = Ke + Kc
+        if dt is not None:
+            Is_diag = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R) * (
+                1.0 / dt**2 + self.damping / dt)
+        else:
+            Is_diag = None
+        fe_mask = np.concatenate([np.repeat(fixed[:, :-1, None], 6, -1), np.repeat(fixed[:, 1:, None], 6, -1)], -1)
+        keep = ~fe_mask
+        Ke = Ke * keep[..., :, None] * keep[..., None, :]
+        ab = np.zeros((2 * BW + 1, b * self.dofs))
+        base = (np.arange(b) * self.dofs)[:, None] + 6 * np.arange(self.E)[None, :]  # [b, E]
+        cols = base[:, :, None] + np.arange(12)[None, None, :]  # [b, E, 12]
+        rows = np.broadcast_to(self._band_rows, (b, self.E, 12, 12))
+        colsq = np.broadcast_to(cols[:, :, None, :], (b, self.E, 12, 12))
+        for parity in (0, 1):
+            sl = slice(parity, None, 2)
+            ab[rows[:, sl].ravel(), colsq[:, sl].ravel()] += Ke[:, sl].ravel()
+        dg = diag.reshape(b, -1)
+        if Is_diag is not None:
+            # rotary inertia 3x3 blocks (couple only the node's own rotation unknowns)
+            Is_diag = np.where(fixed[:, :, None, None], 0.0, Is_diag)
+            nb = (np.arange(b) * self.dofs)[:, None] + 6 * np.arange(self.n)[None, :] + 3  # [b, n]
+            ii = np.arange(3)
+            r_idx = BW + ii[:, None] - ii[None, :]
+            c_idx = nb[:, :, None, None] + ii[None, None, None, :]
+            ab[np.broadcast_to(r_idx, Is_diag.shape).ravel(), np.broadcast_to(c_idx, Is_diag.shape).ravel()] += \
+                Is_diag.ravel()
+        dg = np.where(np.repeat(fixed, 6, -1), 0.0, dg)
+        ab[BW] += dg.ravel()
+        ab[BW] += np.repeat(fixed, 6, -1).ravel().astype(float)
+        return res, ab, diag_info
+
+    def _sample_free(self, fixed: np.ndarray) -> np.ndarray:
+        """[b, S] True where a sample's element has at least one free node (contact acts on it)."""
+        fe = fixed[:, :-1] & fixed[:, 1:]
+        fs = np.repeat(fe[:, :, None], self.sample_u.shape[1], 2)
+        return ~fs[:, self.sample_valid]

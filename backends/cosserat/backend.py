@@ -1,0 +1,326 @@
+"""CosseratBackend: the native reference physics behind the RodBackend interface.
+
+One control applies the gripper motion linearly over ``dt`` in backward-Euler substeps; each substep is
+a Newton solve for all free nodes with the grasp band prescribed. A substep that does not converge is
+halved (adaptive step reduction, up to ``max_halvings`` times); the control commits only when every
+substep converged, otherwise the input state is returned with ``StepInfo(converged=False, reason)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ...core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
+from ...core.cases import InsertionCase
+from ...core.geometry import Geometry, frame_from_tangent, g_from_tip, straight_pose
+from ...core.materials import get_material
+from ...core.task import TaskSpec
+from .assembly import History, Loads, RodModel
+from .config import CosseratOptions
+from .contact import HoleGeometry, commit_anchors
+from .kinematics import expm, logm
+from .solver import newton
+
+
+@dataclass
+class CosseratState:
+    """A committed rod state (SI units inside): everything the next control needs, nothing shared."""
+
+    x: np.ndarray  # [n, 3] m, hole frame
+    R: np.ndarray  # [n, 3, 3] section frames (body +y = rod axis)
+    v: np.ndarray  # [n, 3] m/s
+    w: np.ndarray  # [n, 3] rad/s, spatial
+    eps_p: np.ndarray  # [E, fibres] plastic strain
+    anchors: np.ndarray  # [S, 3] friction anchors
+    normal_lag: np.ndarray  # [S] normal force of the last committed substep, N
+    gripper_pos: np.ndarray  # [3] m, band centre
+    gripper_R: np.ndarray  # [3, 3]
+    band_nodes: np.ndarray  # [k] int, nodes held by the gripper
+    band_offset: np.ndarray  # [k, 3] node positions in the gripper frame, m
+    band_frames: np.ndarray  # [k, 3, 3] node frames relative to the gripper frame
+    material: str
+    diameter_mm: float
+    time: float = 0.0
+    case_id: str = ""
+
+    def copy(self) -> CosseratState:
+        """A deep, independent copy."""
+        kw = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            kw[f.name] = v.copy() if isinstance(v, np.ndarray) else v
+        return CosseratState(**kw)
+
+    @property
+    def key(self) -> tuple[str, float]:
+        """Which rod model this state belongs to."""
+        return (self.material, float(self.diameter_mm))
+
+
+def _stack(states: Sequence[CosseratState]) -> History:
+    return History(*(np.stack([getattr(s, f) for s in states]) for f in
+                     ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")))
+
+
+class CosseratBackend(RodBackend):
+    """Geometrically exact Cosserat rod with fibre elastoplasticity, barrier contact and friction."""
+
+    name = "cosserat"
+    capabilities = Capabilities(statics=True, plasticity=True, barrier_contact=True, friction=True, batch=True,
+                                exact_copy=True)
+
+    def __init__(self, task: TaskSpec | None = None, **options) -> None:
+        super().__init__(task)
+        self.options = CosseratOptions.from_dict(options)
+        self._models: dict[tuple[str, float], RodModel] = {}
+
+    # ------------------------------------------------------------------ setup
+    @property
+    def elements(self) -> int:
+        """Number of rod elements."""
+        return self.options.elements or self.task.rod.elements
+
+    def model(self, material: str, diameter_mm: float) -> RodModel:
+        """The (cached) discrete rod for a material and diameter in this task's holder."""
+        key = (material, float(diameter_mm))
+        if key not in self._models:
+            t, o = self.task, self.options
+            L = t.rod.length_mm * 1e-3
+            r = 0.5e-3 * diameter_mm
+            hole = HoleGeometry(0.5e-3 * t.hole.diameter_mm(diameter_mm), t.hole.depth_mm * 1e-3,
+                                t.hole.holder_half_width_mm * 1e-3, r) if o.contact else None
+            self._models[key] = RodModel(
+                get_material(material), L, r, np.linspace(0.0, L, self.elements + 1), hole,
+                contact_k=t.contact.stiffness_n_per_m, activation_m=t.contact.activation_mm * 1e-3,
+                friction_k=o.friction_stiffness_n_per_m, mu_s=t.contact.mu_static, mu_d=t.contact.mu_dynamic,
+                friction=o.friction, samples=o.contact_samples, rings=o.fibre_rings, sectors=o.fibre_sectors,
+                plastic=o.plasticity, gravity=t.gravity_mps2 if o.gravity else (0.0, 0.0, 0.0),
+                damping=o.mass_damping_per_s)
+        return self._models[key]
+
+    def reset(self, case: InsertionCase) -> CosseratState:
+        """The straight, unstrained rod at rest at the case's initial distal geometry."""
+        model = self.model(case.material, case.diameter_mm)
+        L_mm = self.task.rod.length_mm
+        pose = straight_pose(case.initial_g, L_mm)
+        x = pose.point(model.s * 1e3) * 1e-3
+        Rn = frame_from_tangent(pose.axis)
+        R = np.tile(Rn, (model.n, 1, 1))
+        s0, s1 = self.task.grasp.band(case.grasp, self.task.rod)
+        band = np.nonzero((model.s * 1e3 >= s0 - 1e-6) & (model.s * 1e3 <= s1 + 1e-6))[0]
+        if len(band) < 2:
+            raise ValueError(f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements")
+        c = pose.point(self.task.grasp.centre(case.grasp, self.task.rod)) * 1e-3
+        off = (x[band] - c) @ Rn
+        frames = np.tile(np.eye(3), (len(band), 1, 1))
+        n, S = model.n, model.S
+        return CosseratState(x, R, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((model.E, model.nf)),
+                             model.sample_points(x[None])[0].copy(), np.zeros(S), c, Rn.copy(), band, off, frames,
+                             case.material, float(case.diameter_mm), 0.0, case.id)
+
+    # ------------------------------------------------------------------ stepping
+    def _check_action(self, action) -> str | None:
+        a = np.asarray(action, dtype=float)
+        if a.shape != (6,):
+            raise ValueError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            return f"action has non-finite components {a.tolist()}"
+        o = self.options
+        if np.linalg.norm(a[:3]) > o.max_translation_mm or np.linalg.norm(a[3:]) > o.max_rotation_deg:
+            return (f"action {a.tolist()} exceeds the per-control limit of {o.max_translation_mm} mm / "
+                    f"{o.max_rotation_deg} deg (cosserat.max_translation_mm / max_rotation_deg)")
+        return None
+
+    def _substeps(self, a: np.ndarray) -> int:
+        return max(self.options.substeps, math.ceil(np.linalg.norm(a[:3]) / 2.0),
+                   math.ceil(np.linalg.norm(a[3:]) / 3.0))
+
+    def step(self, state: CosseratState, action: np.ndarray, dt: float = 0.05) -> tuple[CosseratState, StepInfo]:
+        """One control interval with adaptive substep halving; ``state`` is never modified."""
+        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
+        bad = self._check_action(action)
+        if bad:
+            return state, StepInfo(False, 0, 0, reason=bad)
+        a = np.asarray(action, dtype=float)
+        model = self.model(*state.key)
+        base = self._substeps(a)
+        frac_done, h = 0.0, 1.0 / base
+        min_h = h / 2 ** self.options.max_halvings
+        cur = state
+        subs, iters, halvings = 0, 0, 0
+        last = None
+        while frac_done < 1.0 - 1e-12:
+            h = min(h, 1.0 - frac_done)
+            out = self._substep_batch(model, [cur], a[None], frac_done, frac_done + h, dt * h)
+            iters += out[0][2]
+            if out[0][0] is None:
+                if h <= min_h * (1 + 1e-9):
+                    return state, StepInfo(False, subs, iters, reason=f"{out[0][1]} (after {halvings} step "
+                                           f"reductions, substep {h * dt:.3g} s)", extras={"halvings": halvings})
+                h *= 0.5
+                halvings += 1
+                continue
+            cur, last = out[0][0], out[0][1]
+            frac_done += h
+            subs += 1
+            h = min(2 * h, 1.0 / base)
+        return cur, self._info(True, subs, iters, last, halvings)
+
+    def step_batch(self, states: Sequence[CosseratState], actions: np.ndarray, dt: float = 0.05
+                   ) -> list[tuple[CosseratState, StepInfo]]:
+        """Step independent states together: one block-diagonal banded solve per Newton iteration.
+
+        Members share the substep schedule; a member that fails is redone alone with step reduction.
+        """
+        actions = np.asarray(actions, dtype=float)
+        if actions.ndim != 2 or actions.shape[1] != 6 or len(states) != len(actions):
+            raise ValueError(f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}")
+        results: list = [None] * len(states)
+        groups: dict = {}
+        for i, (s, a) in enumerate(zip(states, actions, strict=True)):
+            if self._check_action(a) is not None:
+                results[i] = self.step(s, a, dt)
+            else:
+                groups.setdefault((s.key, self._substeps(a)), []).append(i)
+        for (key, base), idx in groups.items():
+            model = self.model(*key)
+            cur = [states[i] for i in idx]
+            iters = np.zeros(len(idx), int)
+            alive = list(range(len(idx)))
+            lasts: list = [None] * len(idx)
+            for k in range(base):
+                out = self._substep_batch(model, [cur[j] for j in alive], actions[[idx[j] for j in alive]],
+                                          k / base, (k + 1) / base, dt / base)
+                keep = []
+                for j, (new, last, it) in zip(alive, out, strict=True):
+                    iters[j] += it
+                    if new is None:
+                        continue
+                    cur[j], lasts[j] = new, last
+                    keep.append(j)
+                alive = keep
+                if not alive:
+                    break
+            for j, i in enumerate(idx):
+                if j in alive:
+                    results[i] = (cur[j], self._info(True, base, int(iters[j]), lasts[j], 0))
+                else:
+                    results[i] = self.step(states[i], actions[i], dt)
+        return results
+
+    def _substep_batch(self, model: RodModel, states: list[CosseratState], actions: np.ndarray,
+                       f0: float, f1: float, h: float):
+        """Advance each state over the action fraction [f0, f1] in one backward-Euler substep of h seconds.
+
+        Returns per member (new state or None, diagnostics or reason, Newton iterations).
+        """
+        hist = _stack(states)
+        b = len(states)
+        dp = actions[:, :3] * 1e-3
+        dr = np.radians(actions[:, 3:])
+        # gripper pose at f0 and f1 (linear in position and rotation vector)
+        c0 = np.stack([s.gripper_pos for s in states])
+        Rg0 = np.stack([s.gripper_R for s in states])
+        Rs = expm(dr * f0)
+        Re = expm(dr * f1)
+        cs, ce = c0 + f0 * dp, c0 + f1 * dp
+        Rgs, Rge = Rs @ Rg0, Re @ Rg0
+        inc = Re @ np.swapaxes(Rs, -1, -2)  # incremental gripper rotation over the substep
+        fixed = np.zeros((b, model.n), bool)
+        xb, Rb = hist.x.copy(), hist.R.copy()
+        for i, s in enumerate(states):
+            fixed[i, s.band_nodes] = True
+        # predictors: (a) the last substep's motion continued, (b) the rod following the gripper rigidly,
+        # (c) only the band moved; the feasible one with the smallest residual starts Newton
+        xr = ce[:, None] + np.einsum("bij,bnj->bni", inc, hist.x - cs[:, None])
+        Rr = inc[:, None] @ hist.R
+        xv = hist.x + hist.v * h
+        Rv = expm(hist.w * h) @ hist.R
+        for i, s in enumerate(states):
+            xband = ce[i] + s.band_offset @ Rge[i].T
+            Rband = Rge[i] @ s.band_frames
+            for X, Rm in ((xr, Rr), (xb, Rb), (xv, Rv)):
+                X[i, s.band_nodes] = xband
+                Rm[i, s.band_nodes] = Rband
+        loads = Loads(fixed)
+        cand_x = np.concatenate([xv, xr, xb])
+        cand_R = np.concatenate([Rv, Rr, Rb])
+        hist3 = History(*(np.concatenate([getattr(hist, f)] * 3) for f in
+                          ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")))
+        res3, _, inf3 = model.evaluate(cand_x, cand_R, hist3, Loads(np.concatenate([fixed] * 3)), h, tangent=False)
+        score = np.where(inf3["feasible"] & np.all(np.isfinite(res3), -1), np.abs(res3).max(-1), np.inf)
+        score = score.reshape(3, b)
+        pick = np.argmin(score, 0)
+        pick = np.where(np.isfinite(score[pick, np.arange(b)]), pick, 2)
+        sel = pick * b + np.arange(b)
+        x0, R0 = cand_x[sel], cand_R[sel]
+        out = newton(model, x0, R0, hist, loads, h, self.options.max_newton, self.options.force_tol_n)
+        res = []
+        for i, s in enumerate(states):
+            if not out.converged[i]:
+                reason = out.reason[i]
+                if reason and "initial configuration penetrates" in reason:
+                    reason = "the gripper drives the rod into the holder (grasp band or its element penetrates)"
+                res.append((None, reason, int(out.iterations[i])))
+                continue
+            x, R = out.x[i], out.R[i]
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(R))):
+                res.append((None, "non-finite configuration", int(out.iterations[i])))
+                continue
+            n = s.copy()
+            n.v = (x - s.x) / h
+            n.w = logm(R @ np.swapaxes(s.R, -1, -2)) / h
+            n.x, n.R = x.copy(), R.copy()
+            n.eps_p = out.info["eps_p"][i].copy()
+            if model.hole is not None:
+                info = out.info
+                n.anchors, n.normal_lag = commit_anchors(info["points"][i], s.anchors, s.normal_lag,
+                                                         info["normal"][i], info["fn"][i], model.friction_k,
+                                                         model.mu_d, info["sliding"][i])
+            n.gripper_pos, n.gripper_R = ce[i].copy(), Rge[i].copy()
+            n.time = s.time + h
+            diag = {k: (v[i] if isinstance(v, np.ndarray) and v.shape[:1] == (b,) else v)
+                    for k, v in out.info.items() if k in ("min_gap", "contact_force", "contact_count", "fn", "sliding")}
+            res.append((n, diag, int(out.iterations[i])))
+        return res
+
+    def _info(self, ok: bool, subs: int, iters: int, last: dict | None, halvings: int) -> StepInfo:
+        last = last or {}
+        fn = last.get("fn")
+        return StepInfo(ok, subs, iters,
+                        contact_force_n=np.asarray(last.get("contact_force", np.zeros(3)), float).copy(),
+                        contact_count=int(last.get("contact_count", 0)),
+                        min_gap_mm=float(last.get("min_gap", np.inf)) * 1e3,
+                        extras={"halvings": halvings,
+                                "max_normal_force_n": float(np.max(fn)) if fn is not None and len(fn) else 0.0,
+                                "sliding_points": int(np.sum(last["sliding"])) if "sliding" in last else 0})
+
+    # ------------------------------------------------------------------ outputs
+    def geometry(self, state: CosseratState) -> Geometry:
+        """Distal geometry g (tip position, tangent of the distal section) and the centreline, mm."""
+        tip = state.x[-1] * 1e3
+        t = state.R[-1][:, 1]
+        return Geometry(g_from_tip(tip, t), state.x * 1e3, 0.5 * state.diameter_mm, state.gripper_pos * 1e3,
+                        state.gripper_R.copy(), state.time,
+                        extras={"max_plastic_strain": float(np.abs(state.eps_p).max()) if state.eps_p.size else 0.0})
+
+    def statics(self, problem: StaticsProblem) -> StaticsResult:
+        """Cantilever equilibrium (clamp over [0, clamp], free length = length − clamp)."""
+        from .statics import solve_statics
+
+        return solve_statics(problem, self.options)[0]
+
+    def describe(self) -> dict:
+        """Name, capabilities and solver options."""
+        d = super().describe()
+        d["options"] = {f.name: getattr(self.options, f.name) for f in fields(self.options)}
+        d["friction"] = ("Coulomb, elastoplastic tangential spring with stick anchors in the state; normal force "
+                         "lagged by one substep; static 0.20 bounds stick, sliding force at 0.15")
+        d["contact"] = (f"log barrier, k_c {self.task.contact.stiffness_n_per_m} N/m, activation "
+                        f"{self.task.contact.activation_mm} mm of surface gap")
+        return d
