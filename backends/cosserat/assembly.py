@@ -43,17 +43,34 @@ class History:
 
     def take(self, idx: np.ndarray) -> History:
         """The members ``idx``."""
-        return History(*(getattr(self, f)[idx] for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")))
+        return History(
+            *(getattr(self, f)[idx] for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag"))
+        )
 
 
 class RodModel:
     """Discretisation and parameters of one rod (material, diameter, mesh, holder)."""
 
-    def __init__(self, material: Material, length_m: float, radius_m: float, nodes_s: np.ndarray,
-                 hole: HoleGeometry | None, contact_k: float = 1e4, activation_m: float = 1e-4,
-                 friction_k: float = 1e5, mu_s: float = 0.2, mu_d: float = 0.15, friction: bool = True,
-                 samples: int = 4, rings: int = 6, sectors: int = 16, plastic: bool = True,
-                 gravity=(0.0, 0.0, -9.81), damping: float = 20.0) -> None:
+    def __init__(
+        self,
+        material: Material,
+        length_m: float,
+        radius_m: float,
+        nodes_s: np.ndarray,
+        hole: HoleGeometry | None,
+        contact_k: float = 1e4,
+        activation_m: float = 1e-4,
+        friction_k: float = 1e5,
+        mu_s: float = 0.2,
+        mu_d: float = 0.15,
+        friction: bool = True,
+        samples: int = 4,
+        rings: int = 6,
+        sectors: int = 16,
+        plastic: bool = True,
+        gravity=(0.0, 0.0, -9.81),
+        damping: float = 20.0,
+    ) -> None:
         self.material = material
         self.length = length_m
         self.radius = radius_m
@@ -130,7 +147,9 @@ class RodModel:
         L = np.broadcast_to(ell[None, :, None], (b, E, 24))
         xi, psi, C, dr = element_strain(xa, xb, Ra, Rb, L)
         Bp = strain_matrix(Ra, psi, C, dr, L)
-        sig = stress[:, :, None, :] + np.einsum("beij,bekj->beki", D, xi - self.xi0[None, :, None] - strain[:, :, None])
+        sig = stress[:, :, None, :] + np.einsum(
+            "beij,bekj->beki", D, xi - self.xi0[None, :, None] - strain[:, :, None]
+        )
         f = np.einsum("bekji,bekj->beki", Bp, sig) * ell[None, :, None, None]  # [b, E, 24, 12]
         K = (f[:, :, :12] - f[:, :, 12:]) / (2.0 * h[np.arange(12) % 6])[None, None, :, None]
         return np.swapaxes(K, -1, -2)  # K[p, q] = ∂f_p/∂q_q
@@ -167,14 +186,27 @@ class RodModel:
             Is = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R)
             F[:, :, 3:] += np.einsum("bnij,bnj->bni", Is, (w_new - hist.w) / dt + self.damping * w_new)
         # contact
-        diag_info = {"min_gap": np.full(b, np.inf), "contact_force": np.zeros((b, 3)),
-                     "contact_count": np.zeros(b, int), "feasible": np.ones(b, bool), "force_scale": scale}
+        diag_info = {
+            "min_gap": np.full(b, np.inf),
+            "contact_force": np.zeros((b, 3)),
+            "contact_count": np.zeros(b, int),
+            "feasible": np.ones(b, bool),
+            "force_scale": scale,
+        }
         Kc = None
         if self.hole is not None:
             p = self.sample_points(x)
             fc, hc, g, fn, sliding, nrm = contact_forces(
-                p, hist.anchors, hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag),
-                self.hole, self.contact_k, self.ghat, self.friction_k, self.mu_s, self.mu_d)
+                p,
+                hist.anchors,
+                hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag),
+                self.hole,
+                self.contact_k,
+                self.ghat,
+                self.friction_k,
+                self.mu_s,
+                self.mu_d,
+            )
             free_sample = self._sample_free(loads.fixed)
             gm = np.where(free_sample, g, np.inf)
             diag_info["min_gap"] = gm.min(-1)
@@ -207,10 +239,13 @@ class RodModel:
             Ke = Ke + Kc
         if dt is not None:
             Is_diag = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R) * (
-                1.0 / dt**2 + self.damping / dt)
+                1.0 / dt**2 + self.damping / dt
+            )
         else:
             Is_diag = None
-        fe_mask = np.concatenate([np.repeat(fixed[:, :-1, None], 6, -1), np.repeat(fixed[:, 1:, None], 6, -1)], -1)
+        fe_mask = np.concatenate(
+            [np.repeat(fixed[:, :-1, None], 6, -1), np.repeat(fixed[:, 1:, None], 6, -1)], -1
+        )
         keep = ~fe_mask
         Ke = Ke * keep[..., :, None] * keep[..., None, :]
         ab = np.zeros((2 * BW + 1, b * self.dofs))
@@ -229,8 +264,9 @@ class RodModel:
             ii = np.arange(3)
             r_idx = BW + ii[:, None] - ii[None, :]
             c_idx = nb[:, :, None, None] + ii[None, None, None, :]
-            ab[np.broadcast_to(r_idx, Is_diag.shape).ravel(), np.broadcast_to(c_idx, Is_diag.shape).ravel()] += \
-                Is_diag.ravel()
+            ab[
+                np.broadcast_to(r_idx, Is_diag.shape).ravel(), np.broadcast_to(c_idx, Is_diag.shape).ravel()
+            ] += Is_diag.ravel()
         dg = np.where(np.repeat(fixed, 6, -1), 0.0, dg)
         ab[BW] += dg.ravel()
         ab[BW] += np.repeat(fixed, 6, -1).ravel().astype(float)

@@ -62,16 +62,21 @@ class CosseratState:
 
 
 def _stack(states: Sequence[CosseratState]) -> History:
-    return History(*(np.stack([getattr(s, f) for s in states]) for f in
-                     ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")))
+    return History(
+        *(
+            np.stack([getattr(s, f) for s in states])
+            for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")
+        )
+    )
 
 
 class CosseratBackend(RodBackend):
     """Geometrically exact Cosserat rod with fibre elastoplasticity, barrier contact and friction."""
 
     name = "cosserat"
-    capabilities = Capabilities(statics=True, plasticity=True, barrier_contact=True, friction=True, batch=True,
-                                exact_copy=True)
+    capabilities = Capabilities(
+        statics=True, plasticity=True, barrier_contact=True, friction=True, batch=True, exact_copy=True
+    )
 
     def __init__(self, task: TaskSpec | None = None, **options) -> None:
         super().__init__(task)
@@ -91,15 +96,35 @@ class CosseratBackend(RodBackend):
             t, o = self.task, self.options
             L = t.rod.length_mm * 1e-3
             r = 0.5e-3 * diameter_mm
-            hole = HoleGeometry(0.5e-3 * t.hole.diameter_mm(diameter_mm), t.hole.depth_mm * 1e-3,
-                                t.hole.holder_half_width_mm * 1e-3, r) if o.contact else None
+            hole = (
+                HoleGeometry(
+                    0.5e-3 * t.hole.diameter_mm(diameter_mm),
+                    t.hole.depth_mm * 1e-3,
+                    t.hole.holder_half_width_mm * 1e-3,
+                    r,
+                )
+                if o.contact
+                else None
+            )
             self._models[key] = RodModel(
-                get_material(material), L, r, np.linspace(0.0, L, self.elements + 1), hole,
-                contact_k=t.contact.stiffness_n_per_m, activation_m=t.contact.activation_mm * 1e-3,
-                friction_k=o.friction_stiffness_n_per_m, mu_s=t.contact.mu_static, mu_d=t.contact.mu_dynamic,
-                friction=o.friction, samples=o.contact_samples, rings=o.fibre_rings, sectors=o.fibre_sectors,
-                plastic=o.plasticity, gravity=t.gravity_mps2 if o.gravity else (0.0, 0.0, 0.0),
-                damping=o.mass_damping_per_s)
+                get_material(material),
+                L,
+                r,
+                np.linspace(0.0, L, self.elements + 1),
+                hole,
+                contact_k=t.contact.stiffness_n_per_m,
+                activation_m=t.contact.activation_mm * 1e-3,
+                friction_k=o.friction_stiffness_n_per_m,
+                mu_s=t.contact.mu_static,
+                mu_d=t.contact.mu_dynamic,
+                friction=o.friction,
+                samples=o.contact_samples,
+                rings=o.fibre_rings,
+                sectors=o.fibre_sectors,
+                plastic=o.plasticity,
+                gravity=t.gravity_mps2 if o.gravity else (0.0, 0.0, 0.0),
+                damping=o.mass_damping_per_s,
+            )
         return self._models[key]
 
     def reset(self, case: InsertionCase) -> CosseratState:
@@ -113,33 +138,59 @@ class CosseratBackend(RodBackend):
         s0, s1 = self.task.grasp.band(case.grasp, self.task.rod)
         band = np.nonzero((model.s * 1e3 >= s0 - 1e-6) & (model.s * 1e3 <= s1 + 1e-6))[0]
         if len(band) < 2:
-            raise ValueError(f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements")
+            raise ValueError(
+                f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements"
+            )
         c = pose.point(self.task.grasp.centre(case.grasp, self.task.rod)) * 1e-3
         off = (x[band] - c) @ Rn
         frames = np.tile(np.eye(3), (len(band), 1, 1))
         n, S = model.n, model.S
-        return CosseratState(x, R, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((model.E, model.nf)),
-                             model.sample_points(x[None])[0].copy(), np.zeros(S), c, Rn.copy(), band, off, frames,
-                             case.material, float(case.diameter_mm), 0.0, case.id)
+        return CosseratState(
+            x,
+            R,
+            np.zeros((n, 3)),
+            np.zeros((n, 3)),
+            np.zeros((model.E, model.nf)),
+            model.sample_points(x[None])[0].copy(),
+            np.zeros(S),
+            c,
+            Rn.copy(),
+            band,
+            off,
+            frames,
+            case.material,
+            float(case.diameter_mm),
+            0.0,
+            case.id,
+        )
 
     # ------------------------------------------------------------------ stepping
     def _check_action(self, action) -> str | None:
         a = np.asarray(action, dtype=float)
         if a.shape != (6,):
-            raise ValueError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
+            raise ValueError(
+                f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             return f"action has non-finite components {a.tolist()}"
         o = self.options
         if np.linalg.norm(a[:3]) > o.max_translation_mm or np.linalg.norm(a[3:]) > o.max_rotation_deg:
-            return (f"action {a.tolist()} exceeds the per-control limit of {o.max_translation_mm} mm / "
-                    f"{o.max_rotation_deg} deg (cosserat.max_translation_mm / max_rotation_deg)")
+            return (
+                f"action {a.tolist()} exceeds the per-control limit of {o.max_translation_mm} mm / "
+                f"{o.max_rotation_deg} deg (cosserat.max_translation_mm / max_rotation_deg)"
+            )
         return None
 
     def _substeps(self, a: np.ndarray) -> int:
-        return max(self.options.substeps, math.ceil(np.linalg.norm(a[:3]) / 2.0),
-                   math.ceil(np.linalg.norm(a[3:]) / 3.0))
+        return max(
+            self.options.substeps,
+            math.ceil(np.linalg.norm(a[:3]) / 2.0),
+            math.ceil(np.linalg.norm(a[3:]) / 3.0),
+        )
 
-    def step(self, state: CosseratState, action: np.ndarray, dt: float = 0.05) -> tuple[CosseratState, StepInfo]:
+    def step(
+        self, state: CosseratState, action: np.ndarray, dt: float = 0.05
+    ) -> tuple[CosseratState, StepInfo]:
         """One control interval with adaptive substep halving; ``state`` is never modified."""
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
@@ -150,7 +201,7 @@ class CosseratBackend(RodBackend):
         model = self.model(*state.key)
         base = self._substeps(a)
         frac_done, h = 0.0, 1.0 / base
-        min_h = h / 2 ** self.options.max_halvings
+        min_h = h / 2**self.options.max_halvings
         cur = state
         subs, iters, halvings = 0, 0, 0
         last = None
@@ -160,8 +211,13 @@ class CosseratBackend(RodBackend):
             iters += out[0][2]
             if out[0][0] is None:
                 if h <= min_h * (1 + 1e-9):
-                    return state, StepInfo(False, subs, iters, reason=f"{out[0][1]} (after {halvings} step "
-                                           f"reductions, substep {h * dt:.3g} s)", extras={"halvings": halvings})
+                    return state, StepInfo(
+                        False,
+                        subs,
+                        iters,
+                        reason=f"{out[0][1]} (after {halvings} step reductions, substep {h * dt:.3g} s)",
+                        extras={"halvings": halvings},
+                    )
                 h *= 0.5
                 halvings += 1
                 continue
@@ -171,15 +227,18 @@ class CosseratBackend(RodBackend):
             h = min(2 * h, 1.0 / base)
         return cur, self._info(True, subs, iters, last, halvings)
 
-    def step_batch(self, states: Sequence[CosseratState], actions: np.ndarray, dt: float = 0.05
-                   ) -> list[tuple[CosseratState, StepInfo]]:
+    def step_batch(
+        self, states: Sequence[CosseratState], actions: np.ndarray, dt: float = 0.05
+    ) -> list[tuple[CosseratState, StepInfo]]:
         """Step independent states together: one block-diagonal banded solve per Newton iteration.
 
         Members share the substep schedule; a member that fails is redone alone with step reduction.
         """
         actions = np.asarray(actions, dtype=float)
         if actions.ndim != 2 or actions.shape[1] != 6 or len(states) != len(actions):
-            raise ValueError(f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}")
+            raise ValueError(
+                f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}"
+            )
         results: list = [None] * len(states)
         groups: dict = {}
         for i, (s, a) in enumerate(zip(states, actions, strict=True)):
@@ -194,8 +253,14 @@ class CosseratBackend(RodBackend):
             alive = list(range(len(idx)))
             lasts: list = [None] * len(idx)
             for k in range(base):
-                out = self._substep_batch(model, [cur[j] for j in alive], actions[[idx[j] for j in alive]],
-                                          k / base, (k + 1) / base, dt / base)
+                out = self._substep_batch(
+                    model,
+                    [cur[j] for j in alive],
+                    actions[[idx[j] for j in alive]],
+                    k / base,
+                    (k + 1) / base,
+                    dt / base,
+                )
                 keep = []
                 for j, (new, last, it) in zip(alive, out, strict=True):
                     iters[j] += it
@@ -213,8 +278,15 @@ class CosseratBackend(RodBackend):
                     results[i] = self.step(states[i], actions[i], dt)
         return results
 
-    def _substep_batch(self, model: RodModel, states: list[CosseratState], actions: np.ndarray,
-                       f0: float, f1: float, h: float):
+    def _substep_batch(
+        self,
+        model: RodModel,
+        states: list[CosseratState],
+        actions: np.ndarray,
+        f0: float,
+        f1: float,
+        h: float,
+    ):
         """Advance each state over the action fraction [f0, f1] in one backward-Euler substep of h seconds.
 
         Returns per member (new state or None, diagnostics or reason, Newton iterations).
@@ -229,7 +301,7 @@ class CosseratBackend(RodBackend):
         Rs = expm(dr * f0)
         Re = expm(dr * f1)
         cs, ce = c0 + f0 * dp, c0 + f1 * dp
-        Rgs, Rge = Rs @ Rg0, Re @ Rg0
+        _Rgs, Rge = Rs @ Rg0, Re @ Rg0
         inc = Re @ np.swapaxes(Rs, -1, -2)  # incremental gripper rotation over the substep
         fixed = np.zeros((b, model.n), bool)
         xb, Rb = hist.x.copy(), hist.R.copy()
@@ -250,9 +322,15 @@ class CosseratBackend(RodBackend):
         loads = Loads(fixed)
         cand_x = np.concatenate([xv, xr, xb])
         cand_R = np.concatenate([Rv, Rr, Rb])
-        hist3 = History(*(np.concatenate([getattr(hist, f)] * 3) for f in
-                          ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")))
-        res3, _, inf3 = model.evaluate(cand_x, cand_R, hist3, Loads(np.concatenate([fixed] * 3)), h, tangent=False)
+        hist3 = History(
+            *(
+                np.concatenate([getattr(hist, f)] * 3)
+                for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")
+            )
+        )
+        res3, _, inf3 = model.evaluate(
+            cand_x, cand_R, hist3, Loads(np.concatenate([fixed] * 3)), h, tangent=False
+        )
         score = np.where(inf3["feasible"] & np.all(np.isfinite(res3), -1), np.abs(res3).max(-1), np.inf)
         score = score.reshape(3, b)
         pick = np.argmin(score, 0)
@@ -265,7 +343,9 @@ class CosseratBackend(RodBackend):
             if not out.converged[i]:
                 reason = out.reason[i]
                 if reason and "initial configuration penetrates" in reason:
-                    reason = "the gripper drives the rod into the holder (grasp band or its element penetrates)"
+                    reason = (
+                        "the gripper drives the rod into the holder (grasp band or its element penetrates)"
+                    )
                 res.append((None, reason, int(out.iterations[i])))
                 continue
             x, R = out.x[i], out.R[i]
@@ -279,35 +359,57 @@ class CosseratBackend(RodBackend):
             n.eps_p = out.info["eps_p"][i].copy()
             if model.hole is not None:
                 info = out.info
-                n.anchors, n.normal_lag = commit_anchors(info["points"][i], s.anchors, s.normal_lag,
-                                                         info["normal"][i], info["fn"][i], model.friction_k,
-                                                         model.mu_d, info["sliding"][i])
+                n.anchors, n.normal_lag = commit_anchors(
+                    info["points"][i],
+                    s.anchors,
+                    s.normal_lag,
+                    info["normal"][i],
+                    info["fn"][i],
+                    model.friction_k,
+                    model.mu_d,
+                    info["sliding"][i],
+                )
             n.gripper_pos, n.gripper_R = ce[i].copy(), Rge[i].copy()
             n.time = s.time + h
-            diag = {k: (v[i] if isinstance(v, np.ndarray) and v.shape[:1] == (b,) else v)
-                    for k, v in out.info.items() if k in ("min_gap", "contact_force", "contact_count", "fn", "sliding")}
+            diag = {
+                k: (v[i] if isinstance(v, np.ndarray) and v.shape[:1] == (b,) else v)
+                for k, v in out.info.items()
+                if k in ("min_gap", "contact_force", "contact_count", "fn", "sliding")
+            }
             res.append((n, diag, int(out.iterations[i])))
         return res
 
     def _info(self, ok: bool, subs: int, iters: int, last: dict | None, halvings: int) -> StepInfo:
         last = last or {}
         fn = last.get("fn")
-        return StepInfo(ok, subs, iters,
-                        contact_force_n=np.asarray(last.get("contact_force", np.zeros(3)), float).copy(),
-                        contact_count=int(last.get("contact_count", 0)),
-                        min_gap_mm=float(last.get("min_gap", np.inf)) * 1e3,
-                        extras={"halvings": halvings,
-                                "max_normal_force_n": float(np.max(fn)) if fn is not None and len(fn) else 0.0,
-                                "sliding_points": int(np.sum(last["sliding"])) if "sliding" in last else 0})
+        return StepInfo(
+            ok,
+            subs,
+            iters,
+            contact_force_n=np.asarray(last.get("contact_force", np.zeros(3)), float).copy(),
+            contact_count=int(last.get("contact_count", 0)),
+            min_gap_mm=float(last.get("min_gap", np.inf)) * 1e3,
+            extras={
+                "halvings": halvings,
+                "max_normal_force_n": float(np.max(fn)) if fn is not None and len(fn) else 0.0,
+                "sliding_points": int(np.sum(last["sliding"])) if "sliding" in last else 0,
+            },
+        )
 
     # ------------------------------------------------------------------ outputs
     def geometry(self, state: CosseratState) -> Geometry:
         """Distal geometry g (tip position, tangent of the distal section) and the centreline, mm."""
         tip = state.x[-1] * 1e3
         t = state.R[-1][:, 1]
-        return Geometry(g_from_tip(tip, t), state.x * 1e3, 0.5 * state.diameter_mm, state.gripper_pos * 1e3,
-                        state.gripper_R.copy(), state.time,
-                        extras={"max_plastic_strain": float(np.abs(state.eps_p).max()) if state.eps_p.size else 0.0})
+        return Geometry(
+            g_from_tip(tip, t),
+            state.x * 1e3,
+            0.5 * state.diameter_mm,
+            state.gripper_pos * 1e3,
+            state.gripper_R.copy(),
+            state.time,
+            extras={"max_plastic_strain": float(np.abs(state.eps_p).max()) if state.eps_p.size else 0.0},
+        )
 
     def statics(self, problem: StaticsProblem) -> StaticsResult:
         """Cantilever equilibrium (clamp over [0, clamp], free length = length − clamp)."""
@@ -319,8 +421,12 @@ class CosseratBackend(RodBackend):
         """Name, capabilities and solver options."""
         d = super().describe()
         d["options"] = {f.name: getattr(self.options, f.name) for f in fields(self.options)}
-        d["friction"] = ("Coulomb, elastoplastic tangential spring with stick anchors in the state; normal force "
-                         "lagged by one substep; static 0.20 bounds stick, sliding force at 0.15")
-        d["contact"] = (f"log barrier, k_c {self.task.contact.stiffness_n_per_m} N/m, activation "
-                        f"{self.task.contact.activation_mm} mm of surface gap")
+        d["friction"] = (
+            "Coulomb, elastoplastic tangential spring with stick anchors in the state; normal force "
+            "lagged by one substep; static 0.20 bounds stick, sliding force at 0.15"
+        )
+        d["contact"] = (
+            f"log barrier, k_c {self.task.contact.stiffness_n_per_m} N/m, activation "
+            f"{self.task.contact.activation_mm} mm of surface gap"
+        )
         return d

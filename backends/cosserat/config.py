@@ -33,8 +33,15 @@ class CosseratOptions:
     max_rotation_deg: float = 10.0
 
     def __post_init__(self) -> None:
-        ints = {"elements": 0, "fibre_rings": 1, "fibre_sectors": 4, "contact_samples": 1, "substeps": 1,
-                "max_halvings": 0, "max_newton": 1}
+        ints = {
+            "elements": 0,
+            "fibre_rings": 1,
+            "fibre_sectors": 4,
+            "contact_samples": 1,
+            "substeps": 1,
+            "max_halvings": 0,
+            "max_newton": 1,
+        }
         for name, lo in ints.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -58,5 +65,7 @@ class CosseratOptions:
         known = {f.name for f in fields(cls)}
         unknown = set(options) - known
         if unknown:
-            raise ValueError(f"unknown cosserat option(s) {sorted(unknown)}; allowed: {', '.join(sorted(known))}")
+            raise ValueError(
+                f"unknown cosserat option(s) {sorted(unknown)}; allowed: {', '.join(sorted(known))}"
+            )
         return cls(**options)

@@ -73,7 +73,9 @@ def surface_gap(p: np.ndarray, h: HoleGeometry):
         g[m] = dq
         n[m] = nq
         I = np.eye(3)
-        H[m] = (I - np.einsum("...i,...j->...ij", nq, nq) - (R / rs[m])[:, None, None] * pp[m]) / dq[:, None, None]
+        H[m] = (I - np.einsum("...i,...j->...ij", nq, nq) - (R / rs[m])[:, None, None] * pp[m]) / dq[
+            :, None, None
+        ]
     # holder face
     m = ~inside_r & front & in_block
     if np.any(m):
@@ -101,8 +103,9 @@ def barrier(g: np.ndarray, k: float, ghat: float):
     return e, d1, d2
 
 
-def contact_forces(p, anchors, normal_lag, h: HoleGeometry, k: float, ghat: float, k_t: float,
-                   mu_s: float, mu_d: float):
+def contact_forces(
+    p, anchors, normal_lag, h: HoleGeometry, k: float, ghat: float, k_t: float, mu_s: float, mu_d: float
+):
     """Force on each sample point (−∇ of barrier + friction potentials), its Hessian, and diagnostics.
 
     Returns (force [..., 3], hessian [..., 3, 3], g [...], normal force [...], sliding [...] bool,
@@ -127,7 +130,8 @@ def contact_forces(p, anchors, normal_lag, h: HoleGeometry, k: float, ghat: floa
         f_sl = -(mu_d * normal_lag)[..., None] * dh
         h_st = k_t * P
         h_sl = (mu_d * normal_lag / np.maximum(dn, 1e-30))[..., None, None] * (
-            P - np.einsum("...i,...j->...ij", dh, dh))
+            P - np.einsum("...i,...j->...ij", dh, dh)
+        )
         ff = np.where(stick[..., None], f_st, f_sl)
         hf = np.where(stick[..., None, None], h_st, h_sl)
         force = force + np.where(fr[..., None], ff, 0.0)

@@ -49,8 +49,9 @@ class Fibres:
 class SectionLaw:
     """Resultants, consistent tangent and updated plastic strains of a circular section."""
 
-    def __init__(self, material: Material, radius: float, rings: int = 6, sectors: int = 16,
-                 plastic: bool = True) -> None:
+    def __init__(
+        self, material: Material, radius: float, rings: int = 6, sectors: int = 16, plastic: bool = True
+    ) -> None:
         self.material = material
         self.radius = radius
         self.fibres = Fibres.disc(radius, rings, sectors)

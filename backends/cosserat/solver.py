@@ -37,14 +37,25 @@ def _scaled(res: np.ndarray, ell: float) -> np.ndarray:
 
 
 def _take(loads: Loads, idx) -> Loads:
-    return Loads(loads.fixed[idx],
-                 None if loads.tip_force is None else loads.tip_force[idx],
-                 None if loads.tip_moment is None else loads.tip_moment[idx],
-                 None if loads.load_factor is None else loads.load_factor[idx])
+    return Loads(
+        loads.fixed[idx],
+        None if loads.tip_force is None else loads.tip_force[idx],
+        None if loads.tip_moment is None else loads.tip_moment[idx],
+        None if loads.load_factor is None else loads.load_factor[idx],
+    )
 
 
-def newton(model: RodModel, x: np.ndarray, R: np.ndarray, hist: History, loads: Loads, dt: float | None,
-           max_iter: int = 25, tol: float = 1e-7, min_alpha: float = 1.0 / 256) -> NewtonResult:
+def newton(
+    model: RodModel,
+    x: np.ndarray,
+    R: np.ndarray,
+    hist: History,
+    loads: Loads,
+    dt: float | None,
+    max_iter: int = 25,
+    tol: float = 1e-7,
+    min_alpha: float = 1.0 / 256,
+) -> NewtonResult:
     """Solve residual(x, R) = 0 for every member, starting from (x, R) (which must be feasible)."""
     b = x.shape[0]
     x, R = x.copy(), R.copy()
@@ -57,13 +68,16 @@ def newton(model: RodModel, x: np.ndarray, R: np.ndarray, hist: History, loads: 
     bad0 = ~info["feasible"] | ~np.all(np.isfinite(res), -1)
     for i in np.nonzero(bad0)[0]:
         failed[i] = True
-        reason[i] = "initial configuration penetrates the holder" if not info["feasible"][i] else \
-            "non-finite residual at the start of the step"
+        reason[i] = (
+            "initial configuration penetrates the holder"
+            if not info["feasible"][i]
+            else "non-finite residual at the start of the step"
+        )
     last_info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in info.items()}
     norm = np.abs(_scaled(res, ell)).max(-1)
     tol = tol + 1e-10 * info["force_scale"]  # round-off floor of large internal forces
     conv |= (norm <= tol) & ~failed
-    for it in range(max_iter):
+    for _it in range(max_iter):
         act = np.nonzero(~conv & ~failed)[0]
         if len(act) == 0:
             break
@@ -96,8 +110,13 @@ def newton(model: RodModel, x: np.ndarray, R: np.ndarray, hist: History, loads: 
             accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | (st <= 0.5 * s0[sub]))
             for j, k in enumerate(sub):
                 if ok_f[j] and (k not in best or nt[j] < best[k][0]):
-                    best[k] = (nt[j], alpha[k], xt[j], Rt[j], {kk: (vv[j] if isinstance(vv, np.ndarray) else vv)
-                                                               for kk, vv in it_info.items()})
+                    best[k] = (
+                        nt[j],
+                        alpha[k],
+                        xt[j],
+                        Rt[j],
+                        {kk: (vv[j] if isinstance(vv, np.ndarray) else vv) for kk, vv in it_info.items()},
+                    )
                 if accept[j] or alpha[k] <= min_alpha:
                     pending[k] = False
                 else:
@@ -109,7 +128,9 @@ def newton(model: RodModel, x: np.ndarray, R: np.ndarray, hist: History, loads: 
                 continue
             nt, a, xt, Rt, inf = best[k]
             if DEBUG:
-                print(f"it {iters[i]} member {i}: |r| {n0[k]:.3e} -> {nt:.3e} alpha {a:.4f} min gap {inf['min_gap']:.3e}")
+                print(
+                    f"it {iters[i]} member {i}: |r| {n0[k]:.3e} -> {nt:.3e} alpha {a:.4f}"
+                )
             x[i], R[i] = xt, Rt
             norm[i] = nt
             for kk, vv in inf.items():
