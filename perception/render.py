@@ -19,7 +19,7 @@ from rodforesight.core.task import TaskSpec
 
 from .camera import Camera, side_camera, wrist_camera
 from .observation import Frames, View
-from .scene import GRIPPER, HOLDER, HOLE, ROD, GripperModel, Scene
+from .scene import GRIPPER, HOLDER, HOLE, LABEL_COLOURS, LABELS, ROD, GripperModel, Scene
 
 _INF = 1e30
 
@@ -183,6 +183,9 @@ class RendererConfig:
 
 class RayCastRenderer:
     """Renders the side and wrist views of a backend geometry: semantic labels and z-depth (mm)."""
+
+    label_names = tuple(LABELS)
+    label_colours = LABEL_COLOURS
 
     def __init__(self, task: TaskSpec | None = None, resolution: int | tuple[int, int] = 64,
                  gripper: GripperModel | None = None) -> None:

@@ -118,7 +118,8 @@ class NoisySegmenter:
     def corrupt(self, labels: np.ndarray) -> np.ndarray:
         """One view's labels with boundary jitter, missed and added blobs and an identity swap."""
         cfg, rng = self.config, self.rng
-        out = jitter_boundary(labels, cfg.boundary_flip_prob, rng) if cfg.boundary_flip_prob else labels.copy()
+        flip = cfg.boundary_flip_prob
+        out = jitter_boundary(labels, flip, rng) if flip else labels.copy()
         if cfg.blob_miss_prob:
             for _c, m in components(out):
                 if m.sum() <= cfg.small_blob_px and rng.random() < cfg.blob_miss_prob:

@@ -1,0 +1,156 @@
+"""``rodforesight render``: PNGs of both camera views (labels in colour, depth) and a 3-D scene plot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..cases import InsertionCase
+from ..config import write_run_manifest
+from ..geometry import Geometry, straight_pose
+from ..registry import get_registry
+from ..task import TaskSpec
+from ._common import add_case_args, add_config_args, cases_from_args, config_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the subcommand."""
+    p = sub.add_parser("render", help="write PNGs of the side and wrist views and a 3-D plot of a case")
+    add_config_args(p)
+    add_case_args(p)
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--resolution", type=int, default=256, help="image size in pixels (default 256)")
+    p.add_argument("--renderer", default="raycast", help="renderer plugin (default raycast)")
+    p.add_argument("--straight", action="store_true",
+                   help="render the analytic straight initial rod instead of the backend's reset state")
+    p.set_defaults(func=run)
+
+
+def straight_geometry(task: TaskSpec, case: InsertionCase, g: np.ndarray | None = None) -> Geometry:
+    """Exact Geometry of the straight rod of a case (its initial g unless ``g`` is given)."""
+    g = case.initial_g if g is None else np.asarray(g, dtype=float)
+    pose = straight_pose(g, task.rod.length_mm)
+    s = np.linspace(0.0, task.rod.length_mm, task.rod.elements + 1)
+    return Geometry(g=g.copy(), centreline=pose.point(s), radius_mm=0.5 * case.diameter_mm,
+                    gripper_position=pose.point(task.grasp.centre(case.grasp, task.rod)),
+                    gripper_rotation=pose.rotation)
+
+
+def case_task(task: TaskSpec, case: InsertionCase) -> TaskSpec:
+    """The task with the case's rod diameter."""
+    return task if case.diameter_mm == task.rod.diameter_mm else task.with_diameter(case.diameter_mm)
+
+
+def write_views(frames, renderer, out: Path, title: str) -> list[str]:
+    """Write labels (colour) and depth of both views, separately and as one panel; returns file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    colours = np.asarray(renderer.label_colours)
+    names = list(renderer.label_names)
+    files = []
+    fig, axes = plt.subplots(2, 2, figsize=(10, 9.5))
+    for row, view in enumerate((frames.side, frames.wrist)):
+        name = view.camera.name
+        rgb = colours[view.labels]
+        plt.imsave(out / f"{name}_labels.png", rgb)
+        depth = np.where(view.depth > 0, view.depth, np.nan)
+        plt.imsave(out / f"{name}_depth.png", np.nan_to_num(depth, nan=np.nanmax(depth) if np.any(view.depth > 0)
+                                                            else 0.0), cmap="viridis")
+        files += [f"{name}_labels.png", f"{name}_depth.png"]
+        axes[row, 0].imshow(rgb, interpolation="nearest")
+        axes[row, 0].set_title(f"{name}: semantic labels")
+        im = axes[row, 1].imshow(depth, cmap="viridis", interpolation="nearest")
+        axes[row, 1].set_title(f"{name}: z-depth (mm)")
+        fig.colorbar(im, ax=axes[row, 1], fraction=0.046)
+        for a in axes[row]:
+            a.set_xticks([])
+            a.set_yticks([])
+    fig.legend(handles=[Patch(color=colours[i] / 255.0, label=n) for i, n in enumerate(names)],
+               loc="lower center", ncol=len(names))
+    fig.suptitle(title)
+    fig.savefig(out / "views.png", dpi=80)
+    plt.close(fig)
+    return files + ["views.png"]
+
+
+def plot_scene(task: TaskSpec, geometry: Geometry, case: InsertionCase, path: Path, cameras=()) -> None:
+    """3-D plot (hole frame) of the rod centreline, gripper, hole entry circle, holder block and cameras."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    c = np.asarray(geometry.centreline)
+    # plot with the hole-frame y (insertion axis) horizontal, z up
+    ax.plot(c[:, 0], c[:, 1], c[:, 2], color="orange", lw=4, label="rod centreline")
+    ax.scatter(*c[-1], color="red", s=25, label="tip")
+    gp = np.asarray(geometry.gripper_position)
+    ax.scatter(*gp, color="magenta", s=60, marker="s", label="gripper (band centre)")
+    rh = 0.5 * task.hole.diameter_mm(2.0 * geometry.radius_mm)
+    a = np.linspace(0, 2 * np.pi, 60)
+    ax.plot(rh * np.cos(a), np.zeros_like(a), rh * np.sin(a), color="blue", lw=2, label="hole entry")
+    ax.plot(rh * np.cos(a), np.full_like(a, task.hole.depth_mm), rh * np.sin(a), color="blue", lw=1, ls=":")
+    w, D = task.hole.holder_half_width_mm, task.hole.holder_depth_mm
+    corners = np.array([[x, y, z] for x in (-w, w) for y in (0, D) for z in (-w, w)])
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if np.sum(corners[i] != corners[j]) == 1:
+                ax.plot(*corners[[i, j]].T, color="gray", lw=1)
+    off = np.asarray(case.hole_offset_mm)
+    for cam in cameras:
+        p = cam.position - off
+        if np.linalg.norm(p) < 400:
+            ax.scatter(*p, color="black", marker="^", s=30)
+            ax.text(*p, cam.name, fontsize=8)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm, into hole)")
+    ax.set_zlabel("z (mm)")
+    pts = np.vstack([c, corners])
+    mid, span = pts.mean(0), (pts.max(0) - pts.min(0)).max() / 2
+    for setter, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
+        setter(m - span, m + span)
+    g = np.asarray(geometry.g)
+    ax.set_title(f"{case.id}: g = [{', '.join(f'{v:.1f}' for v in g)}] (hole frame)")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Render each selected case (normally one, by --case)."""
+    cfg = config_from_args(args)
+    reg = get_registry()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = cases_from_args(args)
+    written = {}
+    for case in cases:
+        task = case_task(cfg.task, case)
+        if args.straight:
+            geometry = straight_geometry(task, case)
+        else:
+            backend = reg.create("backends", cfg.backend.type, task=task, **cfg.backend.options)
+            geometry = backend.geometry(backend.reset(case))
+        renderer = reg.create("perception", args.renderer, task=task, resolution=args.resolution)
+        frames = renderer.render(geometry, case.hole_offset_mm)
+        d = out / case.id if len(cases) > 1 else out
+        d.mkdir(parents=True, exist_ok=True)
+        files = write_views(frames, renderer, d, f"{case.id} ({case.material}, grasp {case.grasp}, "
+                            f"hole offset {list(case.hole_offset_mm)} mm)")
+        plot_scene(task, geometry, case, d / "scene3d.png", (frames.side.camera, frames.wrist.camera))
+        cams = {v.camera.name: v.camera.as_dict() for v in (frames.side, frames.wrist)}
+        (d / "cameras.json").write_text(json.dumps(cams, indent=1) + "\n")
+        written[case.id] = [str(d / f) for f in files + ["scene3d.png", "cameras.json"]]
+        print(f"{case.id}: wrote {', '.join(files + ['scene3d.png', 'cameras.json'])} to {d}")
+    write_run_manifest(out, cfg, "render", cases=[c.id for c in cases], resolution=args.resolution,
+                       renderer=args.renderer, straight=bool(args.straight), outputs=written)
+    return 0

@@ -1,0 +1,128 @@
+"""``rodforesight simulate``: replay an action sequence through the insertion environment."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..config import write_run_manifest
+from ..env import InsertionEnv
+from ..geometry import G_NAMES
+from ._common import add_case_args, add_config_args, cases_from_args, config_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the subcommand."""
+    p = sub.add_parser("simulate", help="replay actions (JSON list of 6-vectors or .npy) through the env")
+    add_config_args(p)
+    add_case_args(p)
+    p.add_argument("--actions", required=True, help="JSON list of [dx, dy, dz, rx, ry, rz] or an .npy [N, 6]")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--stage", type=int, choices=(1, 2), default=1, help="stage rules and bounds (default 1)")
+    p.add_argument("--segmenter", help="segmenter plugin (default: the config's segmenter.type)")
+    p.add_argument("--resolution", type=int, default=64, help="camera image size (default 64)")
+    p.set_defaults(func=run)
+
+
+def load_actions(path: str | Path) -> np.ndarray:
+    """Actions ``[N, 6]`` from a JSON list of 6-vectors or an .npy file (loaded without pickle)."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"--actions {str(path)!r} does not exist")
+    if path.suffix == ".npy":
+        a = np.load(path, allow_pickle=False)
+    else:
+        try:
+            a = np.asarray(json.loads(path.read_text()), dtype=float)
+        except (json.JSONDecodeError, ValueError, TypeError) as exc:
+            raise ValueError(f"--actions {str(path)!r} must be a JSON list of 6-vectors: {exc}") from None
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 6:
+        raise ValueError(f"--actions {str(path)!r} must hold [N, 6] actions, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"--actions {str(path)!r} contains non-finite values")
+    return a
+
+
+def run(args: argparse.Namespace) -> int:
+    """Reset the env at the case, step every action until the episode ends, write trajectory + plot."""
+    cfg = config_from_args(args)
+    cases = cases_from_args(args)
+    if len(cases) != 1:
+        raise ValueError("simulate needs exactly one case: pass --case ID")
+    case = cases[0]
+    actions = load_actions(args.actions)
+    task = cfg.task if case.diameter_mm == cfg.task.rod.diameter_mm else cfg.task.with_diameter(case.diameter_mm)
+    seg = args.segmenter or cfg.segmenter.type
+    env = InsertionEnv(task, backend=cfg.backend.type, backend_options=cfg.backend.options, segmenter=seg,
+                       segmenter_options=cfg.segmenter.options if seg == cfg.segmenter.type else None,
+                       resolution=args.resolution, stage=args.stage)
+    _, info = env.reset(seed=cfg.seed, options={"case": case})
+    steps = [_row(0, info, None, 0.0)]
+    end = {"terminated": False, "truncated": False}
+    for a in actions:
+        _, reward, terminated, truncated, info = env.step(a)
+        steps.append(_row(info["step"], info, a, reward))
+        if terminated or truncated:
+            end = {"terminated": terminated, "truncated": truncated}
+            break
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"case": case.id, "stage": args.stage, "backend": cfg.backend.type, "segmenter": seg,
+           "g_names": list(G_NAMES), "steps": steps, **end, "success": steps[-1]["success"],
+           "failure": steps[-1]["failure"], "actions_given": len(actions), "actions_run": len(steps) - 1}
+    (out / "trajectory.json").write_text(json.dumps(doc, indent=1) + "\n")
+    _plot(doc, out / "trajectory.png")
+    write_run_manifest(out, cfg, "simulate", case=case.id, stage=args.stage, segmenter=seg,
+                       actions=str(args.actions), resolution=args.resolution)
+    last = steps[-1]
+    print(f"{case.id}: {doc['actions_run']} of {len(actions)} actions, final g = "
+          f"[{', '.join(f'{v:.2f}' for v in last['g'])}], success={last['success']}, failure={last['failure']}; "
+          f"wrote {out / 'trajectory.json'} and {out / 'trajectory.png'}")
+    return 0
+
+
+def _row(step: int, info: dict, action, reward: float) -> dict:
+    return {
+        "step": step,
+        "time_s": info["time_s"],
+        "g": [float(v) for v in info["g"]],
+        "action_given": None if action is None else [float(v) for v in action],
+        "action_applied": [float(v) for v in info["action"]],
+        "clipped": info["clipped"],
+        "converged": info["converged"],
+        "valid": info["valid"],
+        "contact_count": info["contacts"]["count"],
+        "reward": float(reward),
+        "success": info["success"],
+        "failure": info["failure"],
+    }
+
+
+def _plot(doc: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = np.array([s["g"] for s in doc["steps"]])
+    k = np.array([s["step"] for s in doc["steps"]])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for i, name in enumerate(G_NAMES[:3]):
+        axes[0].plot(k, g[:, i], label=name)
+    for i, name in enumerate(G_NAMES[3:], start=3):
+        axes[1].plot(k, g[:, i], label=name)
+    axes[0].set_ylabel("mm")
+    axes[1].set_ylabel("degrees")
+    for a in axes:
+        a.set_xlabel("step")
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.suptitle(f"{doc['case']} stage {doc['stage']} ({doc['backend']}): success={doc['success']}, "
+                 f"failure={doc['failure']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
