@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from rodforesight.core.config import ExecutorConfig
 from rodforesight.core.executors import (
     ExecutorError,
@@ -56,6 +57,9 @@ def test_serial_matches_direct_seeded_draws_and_records_failure():
     _check_reference(results)
     assert [f.index for f in failures(results)] == [4]
     assert failures(results)[0].describe().startswith("job 4: ValueError:")
+    assert SerialExecutor().map(probe_job, [], progress=False) == []
+    lazy = SerialExecutor().map(probe_job, (j for j in JOBS), progress=False)  # no len(): no total
+    assert _comparable(lazy) == _comparable(results)
 
 
 def test_process_pool_spawn_matches_serial_in_order_and_unordered():
