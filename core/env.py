@@ -66,7 +66,8 @@ class Segmenter(Protocol):
 
 
 def _envelope(a: ActionBounds, b: ActionBounds) -> ActionBounds:
-    return ActionBounds(tuple(np.minimum(a.low_array, b.low_array)), tuple(np.maximum(a.high_array, b.high_array)))
+    lo, hi = np.minimum(a.low_array, b.low_array), np.maximum(a.high_array, b.high_array)
+    return ActionBounds(tuple(lo), tuple(hi))
 
 
 class InsertionEnv(gym.Env):
@@ -194,7 +195,7 @@ class InsertionEnv(gym.Env):
         return obs, info
 
     def step(self, action):
-        """Apply one clipped relative gripper motion; returns ``(obs, reward, terminated, truncated, info)``."""
+        """Apply one clipped relative gripper motion: ``(obs, reward, terminated, truncated, info)``."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         spec = self.stage_spec
@@ -213,7 +214,8 @@ class InsertionEnv(gym.Env):
         if failure is None:
             if self.stage == 1:
                 moving = bool(np.any(applied != 0.0))
-                self.stationary = self.stationary + 1 if (self._within_handoff(g) and valid and not moving) else 0
+                still = self._within_handoff(g) and valid and not moving
+                self.stationary = self.stationary + 1 if still else 0
                 success = self.stationary >= self.task.stage1.stationary_frames
             else:
                 success = self.task.stage2.success(g)

@@ -293,24 +293,35 @@ class GeometryEstimator:
             opening = np.concatenate([_ray_plane(v, np.argwhere(v.labels == HOLE), p0, n) for v in views])
             cuv = ((opening - p0) @ F[:, [0, 2]]).mean(axis=0)
         centre = p0 + F[:, 0] * cuv[0] + F[:, 2] * cuv[1]
-        # --- rod: principal axis, distal cylinder fit, endpoint
+        # --- rod: principal axis, distal cylinder fit, endpoint (points on or behind the entry-face
+        # plane are mislabelled holder/hole surface, never visible rod, and are left out)
+        rod = rod[(rod - centre) @ n < -0.2]
+        if len(rod) < cfg.min_rod_points:
+            return _invalid("too few rod points in front of the holder", **counts)
         rc = rod.mean(axis=0)
         _, _, vt = np.linalg.svd(rod - rc, full_matrices=False)
         t = vt[0] if vt[0] @ n > 0 else -vt[0]
-        s = (rod - rc) @ t
         q, tt = rc, t
-        for _ in range(2):
-            sel = rod[s >= s.max() - cfg.fit_length_mm]
-            if len(sel) < cfg.min_rod_points:
+        inl = np.ones(len(rod), bool)
+        for it in range(3):
+            s = (rod - q) @ tt
+            res = np.abs(np.linalg.norm((rod - q) - np.outer(s, tt), axis=1) - r_rod)
+            if it > 0:
+                inl = res <= max(0.25 * r_rod, 3.0 * 1.4826 * float(np.median(res)))
+            else:
+                inl = res <= max(2.0 * r_rod, 3.0 * 1.4826 * float(np.median(res)))
+            if inl.sum() < cfg.min_rod_points:
+                return _invalid("rod points do not form a cylinder", **counts)
+            sel = inl & (s >= s[inl].max() - cfg.fit_length_mm)
+            if sel.sum() < cfg.min_rod_points:
                 break
-            q, tt = fit_cylinder(sel, r_rod, tt, cfg.iterations)
+            q, tt = fit_cylinder(rod[sel], r_rod, tt, cfg.iterations)
             if tt @ n < 0:
                 tt = -tt
-            s = (rod - q) @ tt
-        w = rod - q
-        res = np.abs(np.linalg.norm(w - np.outer(s, tt), axis=1) - r_rod)
+        s = (rod - q) @ tt
+        res = np.abs(np.linalg.norm((rod - q) - np.outer(s, tt), axis=1) - r_rod)
         inl = res <= max(0.25 * r_rod, 3.0 * 1.4826 * float(np.median(res)))
-        lower = float(s[inl].max()) if inl.any() else float(s.max())
+        lower = float(s[inl].max())
         rod_masks = [m[ROD] for m in masks]
         upper = tip_upper_bound(views, rod_masks, q, tt, r_rod, lower)
         tip = q + (0.5 * (lower + upper) if np.isfinite(upper) else lower) * tt

@@ -61,8 +61,8 @@ def write_views(frames, renderer, out: Path, title: str) -> list[str]:
         rgb = colours[view.labels]
         plt.imsave(out / f"{name}_labels.png", rgb)
         depth = np.where(view.depth > 0, view.depth, np.nan)
-        plt.imsave(out / f"{name}_depth.png", np.nan_to_num(depth, nan=np.nanmax(depth) if np.any(view.depth > 0)
-                                                            else 0.0), cmap="viridis")
+        far = float(np.nanmax(depth)) if np.any(view.depth > 0) else 0.0
+        plt.imsave(out / f"{name}_depth.png", np.nan_to_num(depth, nan=far), cmap="viridis")
         files += [f"{name}_labels.png", f"{name}_depth.png"]
         axes[row, 0].imshow(rgb, interpolation="nearest")
         axes[row, 0].set_title(f"{name}: semantic labels")

@@ -55,7 +55,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("simulate needs exactly one case: pass --case ID")
     case = cases[0]
     actions = load_actions(args.actions)
-    task = cfg.task if case.diameter_mm == cfg.task.rod.diameter_mm else cfg.task.with_diameter(case.diameter_mm)
+    task = cfg.task
+    if case.diameter_mm != task.rod.diameter_mm:
+        task = task.with_diameter(case.diameter_mm)
     seg = args.segmenter or cfg.segmenter.type
     env = InsertionEnv(task, backend=cfg.backend.type, backend_options=cfg.backend.options, segmenter=seg,
                        segmenter_options=cfg.segmenter.options if seg == cfg.segmenter.type else None,
@@ -79,8 +81,9 @@ def run(args: argparse.Namespace) -> int:
     write_run_manifest(out, cfg, "simulate", case=case.id, stage=args.stage, segmenter=seg,
                        actions=str(args.actions), resolution=args.resolution)
     last = steps[-1]
-    print(f"{case.id}: {doc['actions_run']} of {len(actions)} actions, final g = "
-          f"[{', '.join(f'{v:.2f}' for v in last['g'])}], success={last['success']}, failure={last['failure']}; "
+    final = ", ".join(f"{v:.2f}" for v in last["g"])
+    print(f"{case.id}: {doc['actions_run']} of {len(actions)} actions, final g = [{final}], "
+          f"success={last['success']}, failure={last['failure']}; "
           f"wrote {out / 'trajectory.json'} and {out / 'trajectory.png'}")
     return 0
 
