@@ -108,16 +108,22 @@ class InsertionEnv(gym.Env):
         self.cases = cases
         self.resolution = resolution
         img = (resolution, resolution)
-        self.observation_space = spaces.Dict({
-            "side": spaces.Box(0, N_LABELS - 1, img, np.uint8),
-            "wrist": spaces.Box(0, N_LABELS - 1, img, np.uint8),
-            "side_depth": spaces.Box(0.0, MAX_DEPTH_MM, img, np.float32),
-            "wrist_depth": spaces.Box(0.0, MAX_DEPTH_MM, img, np.float32),
-            "valid": spaces.Discrete(2),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "side": spaces.Box(0, N_LABELS - 1, img, np.uint8),
+                "wrist": spaces.Box(0, N_LABELS - 1, img, np.uint8),
+                "side_depth": spaces.Box(0.0, MAX_DEPTH_MM, img, np.float32),
+                "wrist_depth": spaces.Box(0.0, MAX_DEPTH_MM, img, np.float32),
+                "valid": spaces.Discrete(2),
+            }
+        )
         env_bounds = _envelope(self.task.stage1.bounds, self.task.stage2.bounds)
-        self.action_space = spaces.Box(env_bounds.low_array.astype(np.float32),
-                                       env_bounds.high_array.astype(np.float32), (6,), np.float32)
+        self.action_space = spaces.Box(
+            env_bounds.low_array.astype(np.float32),
+            env_bounds.high_array.astype(np.float32),
+            (6,),
+            np.float32,
+        )
         self.case: InsertionCase | None = None
         self.state: RodState | None = None
         self.geometry: Geometry | None = None
@@ -132,19 +138,27 @@ class InsertionEnv(gym.Env):
 
     def _within_handoff(self, g: np.ndarray) -> bool:
         s1 = self.task.stage1
-        return bool(math.hypot(g[0], g[1]) <= s1.handoff_radial_mm
-                    and abs(g[2] - s1.target_depth_mm) <= s1.handoff_depth_mm
-                    and math.hypot(g[3], g[4]) <= s1.handoff_tilt_deg)
+        return bool(
+            math.hypot(g[0], g[1]) <= s1.handoff_radial_mm
+            and abs(g[2] - s1.target_depth_mm) <= s1.handoff_depth_mm
+            and math.hypot(g[3], g[4]) <= s1.handoff_tilt_deg
+        )
 
     def _cost(self, g: np.ndarray) -> float:
         r, phi = math.hypot(g[0], g[1]), math.hypot(g[3], g[4])
         if self.stage == 1:
             s1 = self.task.stage1
-            return (r / s1.handoff_radial_mm + phi / s1.handoff_tilt_deg
-                    + abs(g[2] - s1.target_depth_mm) / s1.handoff_depth_mm)
+            return (
+                r / s1.handoff_radial_mm
+                + phi / s1.handoff_tilt_deg
+                + abs(g[2] - s1.target_depth_mm) / s1.handoff_depth_mm
+            )
         s2 = self.task.stage2
-        return (r / s2.success_radial_mm + phi / s2.success_tilt_deg
-                + max(0.0, s2.success_depth_mm - g[2]) / s2.success_depth_mm)
+        return (
+            r / s2.success_radial_mm
+            + phi / s2.success_tilt_deg
+            + max(0.0, s2.success_depth_mm - g[2]) / s2.success_depth_mm
+        )
 
     # --- perception
     def _observe(self) -> dict[str, np.ndarray]:
@@ -231,8 +245,14 @@ class InsertionEnv(gym.Env):
         info = self._info(sinfo, clipped, applied, success=success, failure=failure)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
-    def _info(self, sinfo: StepInfo, clipped: bool, action: np.ndarray, success: bool = False,
-              failure: str | None = None) -> dict[str, Any]:
+    def _info(
+        self,
+        sinfo: StepInfo,
+        clipped: bool,
+        action: np.ndarray,
+        success: bool = False,
+        failure: str | None = None,
+    ) -> dict[str, Any]:
         return {
             "g": np.asarray(self.geometry.g, dtype=float).copy(),
             "converged": bool(sinfo.converged),

@@ -37,6 +37,7 @@ class EstimatorConfig:
 
     fit_length_mm: float = 30.0
     plane_band_mm: float = 0.6
+    hole_behind_mm: float = 0.05  # a hole component must be seen this far behind the face plane
     min_rod_points: int = 8
     min_edge_points: int = 3
     iterations: int = 8
@@ -44,6 +45,8 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         if not self.fit_length_mm > 0:
             raise ValueError(f"estimator.fit_length_mm={self.fit_length_mm!r} must be > 0")
+        if not self.hole_behind_mm >= 0:
+            raise ValueError(f"estimator.hole_behind_mm={self.hole_behind_mm!r} must be >= 0")
         if not self.plane_band_mm > 0:
             raise ValueError(f"estimator.plane_band_mm={self.plane_band_mm!r} must be > 0")
         for name in ("min_rod_points", "min_edge_points", "iterations"):
@@ -90,8 +93,8 @@ def _edge_pairs(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a_list, b_list = [], []
     h, w = labels.shape
     for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
-        src = labels[max(0, -dr): h - max(0, dr), max(0, -dc): w - max(0, dc)]
-        dst = labels[max(0, dr): h - max(0, -dr), max(0, dc): w - max(0, -dc)]
+        src = labels[max(0, -dr) : h - max(0, dr), max(0, -dc) : w - max(0, dc)]
+        dst = labels[max(0, dr) : h - max(0, -dr), max(0, dc) : w - max(0, -dc)]
         r, c = np.nonzero((src == HOLE) & (dst == HOLDER))
         r, c = r + max(0, -dr), c + max(0, -dc)
         a_list.append(np.stack([r, c], -1))
@@ -116,8 +119,9 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt[-1]
 
 
-def fit_circle_known_radius(uv: np.ndarray, radius: float, iterations: int = 10, robust: bool = True
-                            ) -> np.ndarray:
+def fit_circle_known_radius(
+    uv: np.ndarray, radius: float, iterations: int = 10, robust: bool = True
+) -> np.ndarray:
     """Centre of a circle of known radius through 2-D points (Gauss–Newton from the median).
 
     With ``robust``, points farther than max(0.3 R, 3 MAD) from the fitted circle are dropped and the
@@ -149,8 +153,9 @@ def _circle_gn(uv: np.ndarray, c: np.ndarray, radius: float, iterations: int) ->
     return c
 
 
-def fit_cylinder(points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8,
-                 robust: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def fit_cylinder(
+    points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8, robust: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Robust :func:`fit_cylinder_ls`: points with residual above max(0.25 r, 3 MAD) are dropped, refit."""
     q, t = fit_cylinder_ls(points, radius, axis0, iterations)
     if robust and len(points) > 8:
@@ -165,8 +170,9 @@ def fit_cylinder(points: np.ndarray, radius: float, axis0: np.ndarray, iteration
     return q, t
 
 
-def fit_cylinder_ls(points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def fit_cylinder_ls(
+    points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
     """Axis (point, unit direction) of a cylinder of known radius through surface points.
 
     Gauss–Newton over a point moved in the plane normal to the axis and a direction tilted toward two
@@ -195,8 +201,15 @@ def fit_cylinder_ls(points: np.ndarray, radius: float, axis0: np.ndarray, iterat
     return q, t
 
 
-def tip_upper_bound(views: list[View], rod_masks: list[np.ndarray], q: np.ndarray, t: np.ndarray,
-                    radius: float, lower: float, window_mm: float = 10.0) -> float:
+def tip_upper_bound(
+    views: list[View],
+    rod_masks: list[np.ndarray],
+    q: np.ndarray,
+    t: np.ndarray,
+    radius: float,
+    lower: float,
+    window_mm: float = 10.0,
+) -> float:
     """Smallest arc position (along axis ``t`` from ``q``) that a non-rod pixel ray proves empty.
 
     A ray that enters the fitted (infinite) cylinder unobstructed but does not see the rod passes only
@@ -238,8 +251,9 @@ class GeometryEstimator:
         self.task = task or TaskSpec()
         self.config = EstimatorConfig(**options)
 
-    def estimate(self, obs: Observation, rod_diameter_mm: float | None = None, grasp: int | None = None
-                 ) -> Estimate:
+    def estimate(
+        self, obs: Observation, rod_diameter_mm: float | None = None, grasp: int | None = None
+    ) -> Estimate:
         """One measurement; ``valid`` is False (g NaN) when the evidence is insufficient."""
         if not obs.valid:
             return _invalid("observation invalid (tracking lost)")
@@ -248,34 +262,49 @@ class GeometryEstimator:
         r_rod = 0.5 * diameter
         r_hole = 0.5 * self.task.hole.diameter_mm(diameter)
         views = [obs.side, obs.wrist]
-        masks = [{k: _main_components(v.labels == k, f) for k, f in ((HOLDER, 0.5), (HOLE, 0.3), (ROD, 0.2))}
-                 for v in views]
-        holder = [_points(v, m[HOLDER]) for v, m in zip(views, masks, strict=True)]
-        hole = [_points(v, m[HOLE]) for v, m in zip(views, masks, strict=True)]
+        masks = [
+            {HOLDER: _main_components(v.labels == HOLDER, 0.5), ROD: _main_components(v.labels == ROD, 0.2)}
+            for v in views
+        ]
+        holder = np.concatenate([_points(v, m[HOLDER]) for v, m in zip(views, masks, strict=True)])
         rod = np.concatenate([_points(v, m[ROD]) for v, m in zip(views, masks, strict=True)])
-        hole_all = np.concatenate(hole)
-        counts = {"rod": len(rod), "hole": len(hole_all), "holder": int(sum(len(h) for h in holder))}
-        if len(hole_all) == 0:
-            return _invalid("no hole pixels", **counts)
+        counts = {"rod": len(rod), "holder": len(holder)}
+        if len(holder) < 3:
+            return _invalid("holder not visible", **counts)
         if len(rod) < cfg.min_rod_points:
             return _invalid("too few rod pixels", **counts)
-        # --- entry-face plane from holder points near the hole
-        c0 = np.median(hole_all, axis=0)
-        hp = np.concatenate(holder)
-        near = hp[np.hypot(hp[:, 0] - c0[0], hp[:, 2] - c0[2]) < 4.0 * r_hole + 10.0]
-        if len(near) < 3:
-            return _invalid("too few holder points near the hole", **counts)
-        y0 = np.percentile(near[:, 1], 10)
-        face = near[np.abs(near[:, 1] - y0) < 3.0 * cfg.plane_band_mm]
+        # --- entry-face plane: the densest slab of holder points across the (nominal) axis seeds the fit
+        band = cfg.plane_band_mm
+        edges = np.arange(holder[:, 1].min(), holder[:, 1].max() + 2 * band, band)
+        hist, _ = np.histogram(holder[:, 1], edges)
+        k = int(np.argmax(hist))
+        y0 = float(np.median(holder[(holder[:, 1] >= edges[k]) & (holder[:, 1] < edges[k + 1]), 1]))
+        face = holder[np.abs(holder[:, 1] - y0) < 2.0 * band]
         if len(face) < 3:
             return _invalid("holder face not visible", **counts)
         p0, n = fit_plane(face)
         for _ in range(2):
-            inl = near[np.abs((near - p0) @ n) < cfg.plane_band_mm]
+            inl = holder[np.abs((holder - p0) @ n) < band]
             if len(inl) >= 3:
                 p0, n = fit_plane(inl)
         if n[1] < 0:
             n = -n
+        # --- hole: components seen behind the face plane (inside the bore); others are mislabels
+        hole = []
+        for v, m in zip(views, masks, strict=True):
+            keep = np.zeros(v.labels.shape, bool)
+            lab, nc = ndimage.label(v.labels == HOLE)
+            for c in range(1, nc + 1):
+                comp = (lab == c) & (v.depth > 0)
+                pts = _points(v, comp)
+                if len(pts) and np.median((pts - p0) @ n) > cfg.hole_behind_mm:
+                    keep |= comp
+                    hole.append(pts)
+            m[HOLE] = keep
+        hole_all = np.concatenate(hole) if hole else np.zeros((0, 3))
+        counts["hole"] = len(hole_all)
+        if len(hole_all) == 0:
+            return _invalid("no hole pixels", **counts)
         # --- entry circle from hole/holder boundary midpoints
         F = frame_from_tangent(n)  # columns: hole-frame x, y (= n), z in the world
         mids = []

@@ -9,12 +9,24 @@ from rodforesight.core.hookspecs import PluginSpec, hookimpl
 def rodforesight_perception() -> list[PluginSpec]:
     """Renderer ``raycast``, segmenters ``noisy`` and ``oracle``, estimator ``geometry``."""
     return [
-        PluginSpec("raycast", "rodforesight.perception.render:RayCastRenderer",
-                   "renderer: exact ray casting of side + wrist semantic labels and z-depth"),
-        PluginSpec("noisy", "rodforesight.perception.segment:NoisySegmenter",
-                   "segmenter: seeded error model (jitter, blobs, swaps, lost tracking) + identity tracker"),
-        PluginSpec("oracle", "rodforesight.perception.segment:OracleSegmenter",
-                   "segmenter: exact rendered labels, always valid"),
-        PluginSpec("geometry", "rodforesight.perception.estimate:GeometryEstimator",
-                   "estimator: hole annulus + rod centreline fit from masks and depth -> g"),
+        PluginSpec(
+            "raycast",
+            "rodforesight.perception.render:RayCastRenderer",
+            "renderer: exact ray casting of side + wrist semantic labels and z-depth",
+        ),
+        PluginSpec(
+            "noisy",
+            "rodforesight.perception.segment:NoisySegmenter",
+            "segmenter: seeded error model (jitter, blobs, swaps, lost tracking) + identity tracker",
+        ),
+        PluginSpec(
+            "oracle",
+            "rodforesight.perception.segment:OracleSegmenter",
+            "segmenter: exact rendered labels, always valid",
+        ),
+        PluginSpec(
+            "geometry",
+            "rodforesight.perception.estimate:GeometryEstimator",
+            "estimator: hole annulus + rod centreline fit from masks and depth -> g",
+        ),
     ]

@@ -45,8 +45,22 @@ def _slab(o, d, lo, hi):
 
 
 @numba.njit(cache=True)
-def _cast(origin, dirs, nodes, radius, hole_c, hole_r, hole_depth, half_w, holder_depth,
-          box_c, box_r, box_h, labels, depth):
+def _cast(
+    origin,
+    dirs,
+    nodes,
+    radius,
+    hole_c,
+    hole_r,
+    hole_depth,
+    half_w,
+    holder_depth,
+    box_c,
+    box_r,
+    box_h,
+    labels,
+    depth,
+):
     """Nearest hit per ray: writes labels (uint8) and z-depth (rays are z-scaled) in place."""
     n_rays = dirs.shape[0]
     n_seg = nodes.shape[0] - 1
@@ -187,8 +201,12 @@ class RayCastRenderer:
     label_names = tuple(LABELS)
     label_colours = LABEL_COLOURS
 
-    def __init__(self, task: TaskSpec | None = None, resolution: int | tuple[int, int] = 64,
-                 gripper: GripperModel | None = None) -> None:
+    def __init__(
+        self,
+        task: TaskSpec | None = None,
+        resolution: int | tuple[int, int] = 64,
+        gripper: GripperModel | None = None,
+    ) -> None:
         self.task = task or TaskSpec()
         self.config = RendererConfig(resolution)
         self.gripper = gripper or GripperModel()
@@ -206,8 +224,10 @@ class RayCastRenderer:
         """Both views of a geometry given in the hole frame, for a hole at ``hole_offset_mm``."""
         scene = self.scene(geometry, hole_offset_mm)
         views = {cam.name: render_view(cam, scene) for cam in self.cameras(scene)}
-        extras = {"gripper_position": scene.gripper_position.copy(),
-                  "gripper_rotation": scene.gripper_rotation.copy()}
+        extras = {
+            "gripper_position": scene.gripper_position.copy(),
+            "gripper_rotation": scene.gripper_rotation.copy(),
+        }
         return Frames(side=views["side"], wrist=views["wrist"], time_s=float(geometry.time_s), extras=extras)
 
 

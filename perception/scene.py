@@ -105,8 +105,13 @@ class Scene:
         return np.asarray(points, dtype=float) - self.hole_centre
 
 
-def straight_geometry(task: TaskSpec, initial_g: np.ndarray, grasp: int, diameter_mm: float | None = None,
-                      nodes: int | None = None) -> Geometry:
+def straight_geometry(
+    task: TaskSpec,
+    initial_g: np.ndarray,
+    grasp: int,
+    diameter_mm: float | None = None,
+    nodes: int | None = None,
+) -> Geometry:
     """Exact Geometry of a straight rod with distal geometry ``initial_g`` held at grasp location ``grasp``.
 
     The analytic ground truth used to test perception without a physics backend; the gripper sits at the

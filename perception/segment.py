@@ -4,10 +4,11 @@ A segmenter turns rendered :class:`Frames` (exact labels) into an :class:`Observ
 the labels through. ``noisy`` applies a seeded error model per view — boundary jitter, small blobs missed,
 spurious blobs added, whole components given the wrong identity, and tracking lost for a few frames
 (invalid observations) — followed by a temporal tracker that, like a video-object-segmentation memory,
-keeps identities across frames: each connected component takes the class it overlaps most in the
-previous tracked frame, new small components with no such overlap are dropped, and a small object
-missed for a frame is carried over from the previous one. A learned segmenter can replace either by
-registering another perception plugin with the same ``reset``/``segment`` methods.
+keeps identities across frames: a large object that lost most of its pixels to another label gets its
+remembered pixels back (an identity swap), new small components near no tracked object are dropped, and
+a small object missed for a frame is carried over from the previous one (for a bounded number of
+frames). A learned segmenter can replace either by registering another perception plugin with the same
+``reset``/``segment`` methods.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ class NoisyConfig:
     depth_noise_mm: float = 0.0  # Gaussian z-depth noise on returns
     tracking: bool = True
     min_new_px: int = 8  # tracker: smallest unmatched component accepted after the first frame
+    max_carry_frames: int = 2  # tracker: frames a vanished small object is carried over
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -66,7 +68,7 @@ class NoisyConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
                 raise ValueError(f"segmenter.{name}={v!r} must be a finite number >= 0")
-        for name in ("small_blob_px", "max_lost_frames", "min_new_px"):
+        for name in ("small_blob_px", "max_lost_frames", "min_new_px", "max_carry_frames"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"segmenter.{name}={v!r} must be an integer >= 1")
@@ -79,7 +81,7 @@ def jitter_boundary(labels: np.ndarray, prob: float, rng: np.random.Generator) -
     """Each pixel with a differently labelled 4-neighbour takes a random neighbour's label with ``prob``."""
     h, w = labels.shape
     pad = np.pad(labels, 1, mode="edge")
-    neigh = np.stack([pad[1 + dr: 1 + dr + h, 1 + dc: 1 + dc + w] for dr, dc in _NEIGHBOURS])
+    neigh = np.stack([pad[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w] for dr, dc in _NEIGHBOURS])
     boundary = np.any(neigh != labels, axis=0)
     flip = boundary & (rng.random((h, w)) < prob)
     pick = rng.integers(0, 4, size=(h, w))
@@ -111,8 +113,17 @@ class NoisySegmenter:
         self.rng = np.random.default_rng(self.config.seed if seed is None else seed)
         self._prev: dict[str, np.ndarray | None] = {"side": None, "wrist": None}
         self._lost = 0
-        self.stats = {"frames": 0, "invalid": 0, "missed": 0, "added": 0, "swapped": 0, "dropped": 0,
-                      "carried": 0, "reassigned": 0}
+        self._carry: dict[str, np.ndarray] = {}
+        self.stats = {
+            "frames": 0,
+            "invalid": 0,
+            "missed": 0,
+            "added": 0,
+            "swapped": 0,
+            "dropped": 0,
+            "carried": 0,
+            "reassigned": 0,
+        }
 
     # --- error model
     def corrupt(self, labels: np.ndarray) -> np.ndarray:
@@ -141,32 +152,44 @@ class NoisySegmenter:
         return out
 
     # --- tracker
-    def track(self, labels: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
-        """Identity keeping against the previous tracked frame (first frame: accepted as is)."""
+    def track(self, labels: np.ndarray, prev: np.ndarray | None, view: str = "side") -> np.ndarray:
+        """Identity keeping against the previous tracked frame (first frame: accepted as is).
+
+        1. a new component touching no tracked object and smaller than ``min_new_px`` is dropped;
+        2. a large tracked object (≥ 4 ``min_new_px`` pixels) that lost more than half its area to other
+           classes got a wrong identity (bounded motion cannot do that in one frame): the pixels it had
+           and that now carry another object's label get their remembered label back;
+        3. a small object that vanished is carried over from the previous frame, at most
+           ``max_carry_frames`` frames in a row (it may really be occluded).
+        """
+        cfg = self.config
+        carry = self._carry.setdefault(view, np.zeros(N_CLASSES, int))
         if prev is None:
+            carry[:] = 0
             return labels
-        out = np.zeros_like(labels)
-        grown = [ndimage.binary_dilation(prev == c, iterations=2) for c in range(N_CLASSES)]
-        for c, m in components(labels):
-            overlap = np.array([0] + [int((m & grown[k]).sum()) for k in range(1, N_CLASSES)])
-            if overlap.max() == 0:
-                if m.sum() < self.config.min_new_px:
-                    self.stats["dropped"] += 1
-                    continue
-                out[m] = c
-                continue
-            best = int(np.argmax(overlap))
-            if best != c and overlap[best] > 2 * overlap[c]:
-                self.stats["reassigned"] += 1
-                out[m] = best
-            else:
-                out[m] = c
-        for c in range(1, N_CLASSES):
-            was = prev == c
-            if not np.any(out == c) and 0 < was.sum() <= 4 * self.config.small_blob_px:
-                fill = was & (out == 0)
-                out[fill] = c
+        out = labels.copy()
+        grown = ndimage.binary_dilation(prev > 0, iterations=2)
+        for _c, m in components(labels):
+            if not np.any(m & grown) and m.sum() < cfg.min_new_px:
+                out[m] = 0
+                self.stats["dropped"] += 1
+        for k in range(1, N_CLASSES):
+            was = prev == k
+            before = int(was.sum())
+            if before >= 4 * cfg.min_new_px and np.sum(out == k) < 0.5 * before:
+                restore = was & (out > 0) & (out != k)
+                if restore.any():
+                    out[restore] = k
+                    self.stats["reassigned"] += 1
+        for k in range(1, N_CLASSES):
+            was = prev == k
+            small = 0 < was.sum() <= 4 * cfg.small_blob_px
+            if not np.any(out == k) and small and carry[k] < cfg.max_carry_frames:
+                out[was & (out == 0)] = k
+                carry[k] += 1
                 self.stats["carried"] += 1
+            elif np.any(out == k):
+                carry[k] = 0
         return out
 
     def segment(self, frames: Frames) -> Observation:
@@ -187,7 +210,7 @@ class NoisySegmenter:
                 continue
             lab = self.corrupt(v.labels)
             if cfg.tracking:
-                lab = self.track(lab, self._prev[name])
+                lab = self.track(lab, self._prev[name], name)
             self._prev[name] = lab
             views[name] = View(v.camera, lab, depth)
         valid = self._lost == 0

@@ -44,7 +44,9 @@ def handoff_sample(rng: np.random.Generator) -> np.ndarray:
     """A straight-rod g uniformly inside the hand-off tolerances (radial 1.5 mm, depth ±1.5, tilt 3°)."""
     r, a = 1.5 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
     t, b = 3.0 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
-    return np.array([r * np.cos(a), r * np.sin(a), -10.0 + rng.uniform(-1.5, 1.5), t * np.cos(b), t * np.sin(b)])
+    return np.array(
+        [r * np.cos(a), r * np.sin(a), -10.0 + rng.uniform(-1.5, 1.5), t * np.cos(b), t * np.sin(b)]
+    )
 
 
 def _stats(errors: np.ndarray) -> dict:
@@ -52,8 +54,11 @@ def _stats(errors: np.ndarray) -> dict:
         return {"n": 0}
     out = {"n": int(len(errors))}
     for i, name in enumerate(("radial_mm", "depth_mm", "tilt_deg")):
-        out[name] = {"median": float(np.median(errors[:, i])), "p95": float(np.percentile(errors[:, i], 95)),
-                     "max": float(np.max(errors[:, i]))}
+        out[name] = {
+            "median": float(np.median(errors[:, i])),
+            "p95": float(np.percentile(errors[:, i], 95)),
+            "max": float(np.max(errors[:, i])),
+        }
     return out
 
 
@@ -66,21 +71,30 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--frames={args.frames} must be >= 1")
     rng = np.random.default_rng(cfg.seed)
     regions = {"initial": [c.initial_g for c in cases], "handoff": [handoff_sample(rng) for _ in cases]}
-    report = {"cases": len(cases), "seed": cfg.seed, "frames_noisy": args.frames, "results": [], "visibility": {}}
+    report = {
+        "cases": len(cases),
+        "seed": cfg.seed,
+        "frames_noisy": args.frames,
+        "results": [],
+        "visibility": {},
+    }
     t0 = time.perf_counter()
     for res in args.resolutions:
         renderers = {}
         for seg_name in args.segmenters:
-            seg = reg.create("perception", seg_name, **(cfg.segmenter.options if seg_name == cfg.segmenter.type
-                                                        else {}))
+            seg = reg.create(
+                "perception", seg_name, **(cfg.segmenter.options if seg_name == cfg.segmenter.type else {})
+            )
             for region, gs in regions.items():
                 errs, invalid, vis = [], 0, {"side": np.zeros(4, int), "wrist": np.zeros(4, int)}
                 for case, g in zip(cases, gs, strict=True):
                     task = case_task(cfg.task, case)
                     key = case.diameter_mm
                     if key not in renderers:
-                        renderers[key] = (reg.create("perception", "raycast", task=task, resolution=res),
-                                          reg.create("perception", "geometry", task=task))
+                        renderers[key] = (
+                            reg.create("perception", "raycast", task=task, resolution=res),
+                            reg.create("perception", "geometry", task=task),
+                        )
                     renderer, estimator = renderers[key]
                     geometry = straight_geometry(task, case, g)
                     frames = renderer.render(geometry, case.hole_offset_mm)
@@ -90,40 +104,63 @@ def run(args: argparse.Namespace) -> int:
                     if seg_name == "oracle":
                         for v in (frames.side, frames.wrist):
                             tip_in = bool(v.camera.in_view(geometry.tip + np.asarray(case.hole_offset_mm)))
-                            vis[v.camera.name] += [tip_in, *(bool(np.any(v.labels == k)) for k in (ROD, HOLE, HOLDER))]
+                            vis[v.camera.name] += [
+                                tip_in,
+                                *(bool(np.any(v.labels == k)) for k in (ROD, HOLE, HOLDER)),
+                            ]
                     est = estimator.estimate(obs, rod_diameter_mm=case.diameter_mm, grasp=case.grasp)
                     if not est.valid:
                         invalid += 1
                         continue
                     d = est.g - g
                     errs.append([np.hypot(d[0], d[1]), abs(d[2]), np.hypot(d[3], d[4])])
-                row = {"resolution": res, "segmenter": seg_name, "region": region, "invalid": invalid,
-                       **_stats(np.asarray(errs))}
+                row = {
+                    "resolution": res,
+                    "segmenter": seg_name,
+                    "region": region,
+                    "invalid": invalid,
+                    **_stats(np.asarray(errs)),
+                }
                 report["results"].append(row)
                 if seg_name == "oracle":
                     report["visibility"][f"{res}/{region}"] = {
                         k: dict(zip(("tip_in_view", "rod", "hole", "holder"), map(int, v), strict=True))
-                        for k, v in vis.items()}
+                        for k, v in vis.items()
+                    }
     report["wall_s"] = time.perf_counter() - t0
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
-        write_run_manifest(out, cfg, "perception-check", resolutions=args.resolutions,
-                           segmenters=args.segmenters, frames=args.frames, cases=len(cases))
+        write_run_manifest(
+            out,
+            cfg,
+            "perception-check",
+            resolutions=args.resolutions,
+            segmenters=args.segmenters,
+            frames=args.frames,
+            cases=len(cases),
+        )
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
-    print(f"estimator error vs ground truth over {len(cases)} cases (median / p95; invalid estimates excluded)")
-    print(f"{'res':>4} {'segmenter':<9} {'region':<8} {'n':>3} {'inv':>3}  {'radial mm':>13}  {'depth mm':>13}"
-          f"  {'tilt deg':>13}")
+    print(
+        f"estimator error vs ground truth over {len(cases)} cases (median / p95; invalid estimates excluded)"
+    )
+    print(
+        f"{'res':>4} {'segmenter':<9} {'region':<8} {'n':>3} {'inv':>3}  {'radial mm':>13}  {'depth mm':>13}"
+        f"  {'tilt deg':>13}"
+    )
     for r in report["results"]:
+        head = f"{r['resolution']:>4} {r['segmenter']:<9} {r['region']:<8} {r['n']:>3} {r['invalid']:>3}"
         if r["n"] == 0:
-            print(f"{r['resolution']:>4} {r['segmenter']:<9} {r['region']:<8} {0:>3} {r['invalid']:>3}  (no estimate)")
+            print(f"{head}  (no estimate)")
             continue
-        cells = "  ".join(f"{r[k]['median']:6.3f}/{r[k]['p95']:6.3f}" for k in ("radial_mm", "depth_mm", "tilt_deg"))
-        print(f"{r['resolution']:>4} {r['segmenter']:<9} {r['region']:<8} {r['n']:>3} {r['invalid']:>3}  {cells}")
-    print("in view (cases, oracle): " + "; ".join(
-        f"{k} side {v['side']} wrist {v['wrist']}" for k, v in report["visibility"].items()))
+        keys = ("radial_mm", "depth_mm", "tilt_deg")
+        print(head + "  " + "  ".join(f"{r[k]['median']:6.3f}/{r[k]['p95']:6.3f}" for k in keys))
+    print(
+        "in view (cases, oracle): "
+        + "; ".join(f"{k} side {v['side']} wrist {v['wrist']}" for k, v in report["visibility"].items())
+    )
     print(f"({report['wall_s']:.1f} s)")
     return 0

@@ -24,8 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resolution", type=int, default=256, help="image size in pixels (default 256)")
     p.add_argument("--renderer", default="raycast", help="renderer plugin (default raycast)")
-    p.add_argument("--straight", action="store_true",
-                   help="render the analytic straight initial rod instead of the backend's reset state")
+    p.add_argument(
+        "--straight",
+        action="store_true",
+        help="render the analytic straight initial rod instead of the backend's reset state",
+    )
     p.set_defaults(func=run)
 
 
@@ -34,9 +37,13 @@ def straight_geometry(task: TaskSpec, case: InsertionCase, g: np.ndarray | None 
     g = case.initial_g if g is None else np.asarray(g, dtype=float)
     pose = straight_pose(g, task.rod.length_mm)
     s = np.linspace(0.0, task.rod.length_mm, task.rod.elements + 1)
-    return Geometry(g=g.copy(), centreline=pose.point(s), radius_mm=0.5 * case.diameter_mm,
-                    gripper_position=pose.point(task.grasp.centre(case.grasp, task.rod)),
-                    gripper_rotation=pose.rotation)
+    return Geometry(
+        g=g.copy(),
+        centreline=pose.point(s),
+        radius_mm=0.5 * case.diameter_mm,
+        gripper_position=pose.point(task.grasp.centre(case.grasp, task.rod)),
+        gripper_rotation=pose.rotation,
+    )
 
 
 def case_task(task: TaskSpec, case: InsertionCase) -> TaskSpec:
@@ -72,8 +79,11 @@ def write_views(frames, renderer, out: Path, title: str) -> list[str]:
         for a in axes[row]:
             a.set_xticks([])
             a.set_yticks([])
-    fig.legend(handles=[Patch(color=colours[i] / 255.0, label=n) for i, n in enumerate(names)],
-               loc="lower center", ncol=len(names))
+    fig.legend(
+        handles=[Patch(color=colours[i] / 255.0, label=n) for i, n in enumerate(names)],
+        loc="lower center",
+        ncol=len(names),
+    )
     fig.suptitle(title)
     fig.savefig(out / "views.png", dpi=80)
     plt.close(fig)
@@ -144,13 +154,25 @@ def run(args: argparse.Namespace) -> int:
         frames = renderer.render(geometry, case.hole_offset_mm)
         d = out / case.id if len(cases) > 1 else out
         d.mkdir(parents=True, exist_ok=True)
-        files = write_views(frames, renderer, d, f"{case.id} ({case.material}, grasp {case.grasp}, "
-                            f"hole offset {list(case.hole_offset_mm)} mm)")
+        files = write_views(
+            frames,
+            renderer,
+            d,
+            f"{case.id} ({case.material}, grasp {case.grasp}, hole offset {list(case.hole_offset_mm)} mm)",
+        )
         plot_scene(task, geometry, case, d / "scene3d.png", (frames.side.camera, frames.wrist.camera))
         cams = {v.camera.name: v.camera.as_dict() for v in (frames.side, frames.wrist)}
         (d / "cameras.json").write_text(json.dumps(cams, indent=1) + "\n")
         written[case.id] = [str(d / f) for f in files + ["scene3d.png", "cameras.json"]]
         print(f"{case.id}: wrote {', '.join(files + ['scene3d.png', 'cameras.json'])} to {d}")
-    write_run_manifest(out, cfg, "render", cases=[c.id for c in cases], resolution=args.resolution,
-                       renderer=args.renderer, straight=bool(args.straight), outputs=written)
+    write_run_manifest(
+        out,
+        cfg,
+        "render",
+        cases=[c.id for c in cases],
+        resolution=args.resolution,
+        renderer=args.renderer,
+        straight=bool(args.straight),
+        outputs=written,
+    )
     return 0

@@ -59,9 +59,15 @@ def run(args: argparse.Namespace) -> int:
     if case.diameter_mm != task.rod.diameter_mm:
         task = task.with_diameter(case.diameter_mm)
     seg = args.segmenter or cfg.segmenter.type
-    env = InsertionEnv(task, backend=cfg.backend.type, backend_options=cfg.backend.options, segmenter=seg,
-                       segmenter_options=cfg.segmenter.options if seg == cfg.segmenter.type else None,
-                       resolution=args.resolution, stage=args.stage)
+    env = InsertionEnv(
+        task,
+        backend=cfg.backend.type,
+        backend_options=cfg.backend.options,
+        segmenter=seg,
+        segmenter_options=cfg.segmenter.options if seg == cfg.segmenter.type else None,
+        resolution=args.resolution,
+        stage=args.stage,
+    )
     _, info = env.reset(seed=cfg.seed, options={"case": case})
     steps = [_row(0, info, None, 0.0)]
     end = {"terminated": False, "truncated": False}
@@ -73,18 +79,38 @@ def run(args: argparse.Namespace) -> int:
             break
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"case": case.id, "stage": args.stage, "backend": cfg.backend.type, "segmenter": seg,
-           "g_names": list(G_NAMES), "steps": steps, **end, "success": steps[-1]["success"],
-           "failure": steps[-1]["failure"], "actions_given": len(actions), "actions_run": len(steps) - 1}
+    doc = {
+        "case": case.id,
+        "stage": args.stage,
+        "backend": cfg.backend.type,
+        "segmenter": seg,
+        "g_names": list(G_NAMES),
+        "steps": steps,
+        **end,
+        "success": steps[-1]["success"],
+        "failure": steps[-1]["failure"],
+        "actions_given": len(actions),
+        "actions_run": len(steps) - 1,
+    }
     (out / "trajectory.json").write_text(json.dumps(doc, indent=1) + "\n")
     _plot(doc, out / "trajectory.png")
-    write_run_manifest(out, cfg, "simulate", case=case.id, stage=args.stage, segmenter=seg,
-                       actions=str(args.actions), resolution=args.resolution)
+    write_run_manifest(
+        out,
+        cfg,
+        "simulate",
+        case=case.id,
+        stage=args.stage,
+        segmenter=seg,
+        actions=str(args.actions),
+        resolution=args.resolution,
+    )
     last = steps[-1]
     final = ", ".join(f"{v:.2f}" for v in last["g"])
-    print(f"{case.id}: {doc['actions_run']} of {len(actions)} actions, final g = [{final}], "
-          f"success={last['success']}, failure={last['failure']}; "
-          f"wrote {out / 'trajectory.json'} and {out / 'trajectory.png'}")
+    print(
+        f"{case.id}: {doc['actions_run']} of {len(actions)} actions, final g = [{final}], "
+        f"success={last['success']}, failure={last['failure']}; "
+        f"wrote {out / 'trajectory.json'} and {out / 'trajectory.png'}"
+    )
     return 0
 
 
@@ -124,8 +150,10 @@ def _plot(doc: dict, path: Path) -> None:
         a.set_xlabel("step")
         a.grid(alpha=0.3)
         a.legend()
-    fig.suptitle(f"{doc['case']} stage {doc['stage']} ({doc['backend']}): success={doc['success']}, "
-                 f"failure={doc['failure']}")
+    fig.suptitle(
+        f"{doc['case']} stage {doc['stage']} ({doc['backend']}): success={doc['success']}, "
+        f"failure={doc['failure']}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
