@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.materials import Material
-from .contact import HoleGeometry, contact_forces
-from .kinematics import element_strain, expm, strain_matrix
+from .contact import HoleGeometry, contact_forces, edge_closest, edge_gap, surface_gap
+from .kinematics import element_strain, expm, logm, strain_matrix
 from .section import SectionLaw
 
 BW = 11  # half bandwidth of the nodal ordering
@@ -27,6 +27,7 @@ class Loads:
     tip_force: np.ndarray | None = None  # [b, 3] N, dead load at the distal node
     tip_moment: np.ndarray | None = None  # [b, 3] N·m, dead spatial moment at the distal node
     load_factor: np.ndarray | None = None  # [b] scales tip loads and gravity (statics load steps)
+    node_force: np.ndarray | None = None  # [b, n, 3] N, dead nodal forces (not scaled)
 
 
 @dataclass
@@ -38,13 +39,15 @@ class History:
     v: np.ndarray  # [b, n, 3]
     w: np.ndarray  # [b, n, 3] spatial angular velocity
     eps_p: np.ndarray  # [b, E, nf]
-    anchors: np.ndarray  # [b, S, 3]
+    stretch: np.ndarray  # [b, S, 3] friction spring stretch (contact point − anchor)
     normal_lag: np.ndarray  # [b, S]
+    slipping: np.ndarray | None = None  # [b, S] bool: sliding at the last commit (dynamic friction)
 
     def take(self, idx: np.ndarray) -> History:
         """The members ``idx``."""
         return History(
-            *(getattr(self, f)[idx] for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag"))
+            *(getattr(self, f)[idx] for f in ("x", "R", "v", "w", "eps_p", "stretch", "normal_lag")),
+            None if self.slipping is None else self.slipping[idx],
         )
 
 
@@ -64,7 +67,7 @@ class RodModel:
         mu_s: float = 0.2,
         mu_d: float = 0.15,
         friction: bool = True,
-        samples: int = 4,
+        samples: int = 1,
         rings: int = 6,
         sectors: int = 16,
         plastic: bool = True,
@@ -93,20 +96,21 @@ class RodModel:
         self.friction = friction
         self.gravity = np.asarray(gravity, float)
         self.damping = damping
-        # contact samples: k per element at u = j/k, plus the distal node on the last element
+        # contact points: k per element at u = j/k (k = 1: the nodes), the distal node, and per element
+        # the chord point closest to the entry edge
         k = samples
         u = np.tile(np.arange(k + 1) / k, (self.E, 1))
         valid = np.ones((self.E, k + 1), bool)
         valid[:-1, k] = False
         self.sample_u, self.sample_valid = u, valid
-        self.S = int(valid.sum())
+        self.S = int(valid.sum()) + self.E  # node samples, then one entry-edge point per element
         self.dofs = 6 * self.n
         pq = np.arange(12)
         self._band_rows = BW + pq[:, None] - pq[None, :]
 
     # ------------------------------------------------------------------ helpers
     def sample_points(self, x: np.ndarray) -> np.ndarray:
-        """Contact sample positions [b, S, 3] from nodal positions [b, n, 3]."""
+        """Positions [b, S − E, 3] of the fixed-parameter contact samples from nodal positions [b, n, 3]."""
         u = self.sample_u[None, :, :, None]
         p = (1.0 - u) * x[:, :-1, None, :] + u * x[:, 1:, None, :]
         return p[:, self.sample_valid]
@@ -168,23 +172,39 @@ class RodModel:
         F[:, :-1] += fe[:, :, :6]
         F[:, 1:] += fe[:, :, 6:]
         lf = loads.load_factor if loads.load_factor is not None else np.ones(b)
+        # incremental potential (merit of the line search)
+        energy = (self.section.energy(strain, hist.eps_p, eps_new) * self.ell).sum(-1)
+        energy -= lf * np.einsum("n,bni,i->b", self.mass, x, self.gravity)
+        if loads.tip_force is not None:
+            energy -= lf * np.einsum("bi,bi->b", loads.tip_force, x[:, -1])
+        if loads.tip_moment is not None:
+            energy -= lf * np.einsum("bi,bi->b", loads.tip_moment, logm(R[:, -1]))
+        if loads.node_force is not None:
+            energy -= np.einsum("bni,bni->b", loads.node_force, x)
         # gravity and tip loads (dead loads)
         F[:, :, :3] -= lf[:, None, None] * self.mass[None, :, None] * self.gravity
         if loads.tip_force is not None:
             F[:, -1, :3] -= lf[:, None] * loads.tip_force
         if loads.tip_moment is not None:
             F[:, -1, 3:] -= lf[:, None] * loads.tip_moment
+        if loads.node_force is not None:
+            F[:, :, :3] -= loads.node_force
         diag = np.zeros((b, self.n, 6))
         if dt is not None:
             c = 1.0 / dt**2 + self.damping / dt
             v_new = (x - hist.x) / dt
             F[:, :, :3] += self.mass[None, :, None] * ((v_new - hist.v) / dt + self.damping * v_new)
             diag[:, :, :3] += (self.mass * c)[None, :, None]
-            from .kinematics import logm
-
+            dx = x - hist.x - dt * hist.v
+            energy += 0.5 / dt**2 * np.einsum("n,bni,bni->b", self.mass, dx, dx)
+            energy += 0.5 * self.damping / dt * np.einsum("n,bni,bni->b", self.mass, x - hist.x, x - hist.x)
             w_new = logm(R @ np.swapaxes(hist.R, -1, -2)) / dt
             Is = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R)
             F[:, :, 3:] += np.einsum("bnij,bnj->bni", Is, (w_new - hist.w) / dt + self.damping * w_new)
+            th = w_new * dt
+            energy += np.einsum(
+                "bni,bnij,bnj->b", th, Is, 0.5 * (1 / dt**2 + self.damping / dt) * th - hist.w / dt
+            )
         # contact
         diag_info = {
             "min_gap": np.full(b, np.inf),
@@ -195,12 +215,33 @@ class RodModel:
         }
         Kc = None
         if self.hole is not None:
-            p = self.sample_points(x)
-            fc, hc, g, fn, sliding, nrm = contact_forces(
+            Sg = self.S - self.E
+            pg = self.sample_points(x)
+            ue = edge_closest(x[:, :-1], x[:, 1:], self.hole)  # [b, E]
+            pe = (1 - ue[..., None]) * x[:, :-1] + ue[..., None] * x[:, 1:]
+            gg, ng, Hgg = surface_gap(pg, self.hole)
+            ge, ne, Hge = edge_gap(pe, self.hole)
+            p = np.concatenate([pg, pe], 1)
+            g = np.concatenate([gg, ge], 1)
+            nrm = np.concatenate([ng, ne], 1)
+            Hg = np.concatenate([Hgg, Hge], 1)
+            # anchors: committed position of the same material points minus the committed spring stretch
+            pn = np.concatenate(
+                [
+                    self.sample_points(hist.x),
+                    (1 - ue[..., None]) * hist.x[:, :-1] + ue[..., None] * hist.x[:, 1:],
+                ],
+                1,
+            )
+            anchors = pn - hist.stretch
+            fc, hc, fn, sliding, ec, d1 = contact_forces(
                 p,
-                hist.anchors,
+                g,
+                nrm,
+                Hg,
+                anchors,
                 hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag),
-                self.hole,
+                hist.slipping,
                 self.contact_k,
                 self.ghat,
                 self.friction_k,
@@ -211,24 +252,51 @@ class RodModel:
             gm = np.where(free_sample, g, np.inf)
             diag_info["min_gap"] = gm.min(-1)
             diag_info["feasible"] = np.all(gm > 0, -1)
+            energy = energy + np.where(free_sample, ec, 0.0).sum(-1)
             active = (g < self.ghat) & free_sample
             diag_info["contact_count"] = active.sum(-1)
             diag_info["contact_force"] = np.where(free_sample[..., None], fc, 0.0).sum(1)
-            diag_info.update(g=g, fn=np.where(free_sample, fn, 0.0), sliding=sliding, normal=nrm, points=p)
+            diag_info.update(
+                g=g, fn=np.where(free_sample, fn, 0.0), sliding=sliding, normal=nrm, points=p, anchors=anchors
+            )
             fc = np.where(np.isfinite(fc), fc, 0.0)
-            fs = self._scatter_samples(fc)  # [b, E, k+1, 3]
+            fs = self._scatter_samples(fc[:, :Sg])  # [b, E, k+1, 3]
             u = self.sample_u[None, :, :, None]
             F[:, :-1, :3] -= ((1 - u) * fs).sum(2)
             F[:, 1:, :3] -= (u * fs).sum(2)
+            fe_c = fc[:, Sg:]
+            F[:, :-1, :3] -= (1 - ue[..., None]) * fe_c
+            F[:, 1:, :3] -= ue[..., None] * fe_c
             if tangent:
-                hs = self._scatter_samples(np.where(np.isfinite(hc), hc, 0.0))
+                hc = np.where(np.isfinite(hc), hc, 0.0)
+                hs = self._scatter_samples(hc[:, :Sg])
                 uu = self.sample_u[None, :, :, None, None]
                 Kc = np.zeros((b, self.E, 12, 12))
                 Kc[:, :, 0:3, 0:3] = ((1 - uu) ** 2 * hs).sum(2)
                 Kc[:, :, 0:3, 6:9] = ((1 - uu) * uu * hs).sum(2)
-                Kc[:, :, 6:9, 0:3] = Kc[:, :, 0:3, 6:9]
                 Kc[:, :, 6:9, 6:9] = (uu**2 * hs).sum(2)
+                he = hc[:, Sg:]
+                w = ue[..., None, None]
+                Kc[:, :, 0:3, 0:3] += (1 - w) ** 2 * he
+                Kc[:, :, 0:3, 6:9] += (1 - w) * w * he
+                Kc[:, :, 6:9, 6:9] += w**2 * he
+                # the closest point slides along the chord: −E'(g) c cᵀ / (tᵀ H_d t) (envelope of min over u)
+                t = x[:, 1:] - x[:, :-1]
+                Ht = np.einsum("beij,bej->bei", Hge, t)
+                kap = np.einsum("bei,bei->be", t, Ht)
+                d1e = np.where(free_sample[:, Sg:], d1[:, Sg:], 0.0)
+                inner = (ue > 0) & (ue < 1) & (kap > 1e-12 * np.einsum("bei,bei->be", t, t)) & (d1e != 0)
+                if np.any(inner):
+                    c = np.concatenate(
+                        [(1 - ue[..., None]) * Ht - ne, ue[..., None] * Ht + ne], -1
+                    )  # [b, E, 6]
+                    coef = np.where(inner, -d1e / np.where(inner, kap, 1.0), 0.0)
+                    corr = coef[..., None, None] * np.einsum("bei,bej->beij", c, c)
+                    idx = np.r_[0:3, 6:9]
+                    Kc[:, :, idx[:, None], idx[None, :]] += corr
+                Kc[:, :, 6:9, 0:3] = np.swapaxes(Kc[:, :, 0:3, 6:9], -1, -2)
         diag_info["eps_p"] = eps_new
+        diag_info["energy"] = energy
         fixed = loads.fixed
         F[fixed] = 0.0
         res = F.reshape(b, -1)
@@ -276,4 +344,4 @@ class RodModel:
         """[b, S] True where a sample's element has at least one free node (contact acts on it)."""
         fe = fixed[:, :-1] & fixed[:, 1:]
         fs = np.repeat(fe[:, :, None], self.sample_u.shape[1], 2)
-        return ~fs[:, self.sample_valid]
+        return np.concatenate([~fs[:, self.sample_valid], ~fe], 1)

@@ -21,7 +21,7 @@ from ...core.materials import get_material
 from ...core.task import TaskSpec
 from .assembly import History, Loads, RodModel
 from .config import CosseratOptions
-from .contact import HoleGeometry, commit_anchors
+from .contact import HoleGeometry, commit_friction
 from .kinematics import expm, logm
 from .solver import newton
 
@@ -35,8 +35,9 @@ class CosseratState:
     v: np.ndarray  # [n, 3] m/s
     w: np.ndarray  # [n, 3] rad/s, spatial
     eps_p: np.ndarray  # [E, fibres] plastic strain
-    anchors: np.ndarray  # [S, 3] friction anchors
+    stretch: np.ndarray  # [S, 3] friction spring stretch of each contact point, m
     normal_lag: np.ndarray  # [S] normal force of the last committed substep, N
+    slipping: np.ndarray  # [S] bool, sliding at the last committed substep
     gripper_pos: np.ndarray  # [3] m, band centre
     gripper_R: np.ndarray  # [3, 3]
     band_nodes: np.ndarray  # [k] int, nodes held by the gripper
@@ -65,7 +66,7 @@ def _stack(states: Sequence[CosseratState]) -> History:
     return History(
         *(
             np.stack([getattr(s, f) for s in states])
-            for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")
+            for f in ("x", "R", "v", "w", "eps_p", "stretch", "normal_lag", "slipping")
         )
     )
 
@@ -151,8 +152,9 @@ class CosseratBackend(RodBackend):
             np.zeros((n, 3)),
             np.zeros((n, 3)),
             np.zeros((model.E, model.nf)),
-            model.sample_points(x[None])[0].copy(),
+            np.zeros((S, 3)),
             np.zeros(S),
+            np.zeros(S, bool),
             c,
             Rn.copy(),
             band,
@@ -325,7 +327,7 @@ class CosseratBackend(RodBackend):
         hist3 = History(
             *(
                 np.concatenate([getattr(hist, f)] * 3)
-                for f in ("x", "R", "v", "w", "eps_p", "anchors", "normal_lag")
+                for f in ("x", "R", "v", "w", "eps_p", "stretch", "normal_lag", "slipping")
             )
         )
         res3, _, inf3 = model.evaluate(
@@ -359,15 +361,17 @@ class CosseratBackend(RodBackend):
             n.eps_p = out.info["eps_p"][i].copy()
             if model.hole is not None:
                 info = out.info
-                n.anchors, n.normal_lag = commit_anchors(
+                n.stretch, n.normal_lag, n.slipping = commit_friction(
                     info["points"][i],
-                    s.anchors,
+                    info["anchors"][i],
                     s.normal_lag,
                     info["normal"][i],
                     info["fn"][i],
                     model.friction_k,
+                    model.mu_s,
                     model.mu_d,
                     info["sliding"][i],
+                    s.slipping,
                 )
             n.gripper_pos, n.gripper_R = ce[i].copy(), Rge[i].copy()
             n.time = s.time + h
@@ -417,12 +421,18 @@ class CosseratBackend(RodBackend):
 
         return solve_statics(problem, self.options)[0]
 
+    def verification_cases(self) -> dict:
+        """Cosserat-specific verification cases (plasticity, vibration, contact and friction)."""
+        from .verification import CASES
+
+        return {name: (lambda fn=fn: fn(self.options)) for name, fn in CASES.items()}
+
     def describe(self) -> dict:
         """Name, capabilities and solver options."""
         d = super().describe()
         d["options"] = {f.name: getattr(self.options, f.name) for f in fields(self.options)}
         d["friction"] = (
-            "Coulomb, elastoplastic tangential spring with stick anchors in the state; normal force "
+            "Coulomb, elastoplastic tangential spring with its stretch in the state; normal force "
             "lagged by one substep; static 0.20 bounds stick, sliding force at 0.15"
         )
         d["contact"] = (

@@ -10,7 +10,7 @@ from dataclasses import dataclass, fields
 class CosseratOptions:
     """Options of :class:`~rodforesight.backends.cosserat.backend.CosseratBackend`.
 
-    ``elements`` 0 means "use task.rod.elements". Contact is sampled at ``contact_samples`` points per
+    ``elements`` 0 means "use task.rod.elements". Contact acts at ``contact_samples`` points per
     element (spheres of the rod radius on the chord); friction is a tangential spring of stiffness
     ``friction_stiffness_n_per_m`` bounded by Coulomb's law.
     """
@@ -21,7 +21,7 @@ class CosseratOptions:
     plasticity: bool = True
     contact: bool = True
     friction: bool = True
-    contact_samples: int = 4
+    contact_samples: int = 1
     friction_stiffness_n_per_m: float = 1e5
     substeps: int = 1
     max_halvings: int = 6

@@ -105,6 +105,24 @@ class SectionLaw:
         D[..., idx[:, None], idx[None, :]] = Dp
         return stress, D, eps_p_new
 
+    def energy(self, strain: np.ndarray, eps_p_old: np.ndarray, eps_p_new: np.ndarray) -> np.ndarray:
+        """Incremental potential per unit length [...]: stored energy plus plastic dissipation.
+
+        Its strain derivative is the stress of :meth:`evaluate` (the return mapping minimises it), so it
+        serves as the merit function of the Newton line search.
+        """
+        m = self.material
+        f = self.fibres
+        eps = strain[..., 1:2] + strain[..., 5:6] * f.x - strain[..., 3:4] * f.z
+        e = 0.5 * m.young * (eps - eps_p_new) ** 2
+        if self.plastic:
+            e = e + 0.5 * m.hardening_modulus * eps_p_new**2 + m.yield_stress * np.abs(eps_p_new - eps_p_old)
+        return (
+            (e * f.w).sum(-1)
+            + 0.5 * self.GA * (strain[..., 0] ** 2 + strain[..., 2] ** 2)
+            + (0.5 * self.GJ * strain[..., 4] ** 2)
+        )
+
 
 def moment_curvature_closed_form(material: Material, radius: float, kappa: float) -> float:
     """Bending moment of a circular section under monotonic curvature, bilinear law (closed form).

@@ -42,6 +42,7 @@ def _take(loads: Loads, idx) -> Loads:
         None if loads.tip_force is None else loads.tip_force[idx],
         None if loads.tip_moment is None else loads.tip_moment[idx],
         None if loads.load_factor is None else loads.load_factor[idx],
+        None if loads.node_force is None else loads.node_force[idx],
     )
 
 
@@ -83,7 +84,8 @@ def newton(
             break
         la = _take(loads, act)
         ha = hist.take(act)
-        ra, ab, _ = model.evaluate(x[act], R[act], ha, la, dt, tangent=True)
+        ra, ab, inf_a = model.evaluate(x[act], R[act], ha, la, dt, tangent=True)
+        e0 = inf_a["energy"]
         try:
             dq = -solve_banded((BW, BW), ab, ra.ravel(), check_finite=True)
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -94,7 +96,7 @@ def newton(
         dq = dq.reshape(len(act), model.n, 6)
         iters[act] += 1
         n0 = norm[act]
-        s0 = np.abs(np.einsum("bi,bi->b", dq.reshape(len(act), -1), ra))
+        slope = np.einsum("bi,bi->b", dq.reshape(len(act), -1), ra)  # dΠ/dα at α = 0 (< 0: descent)
         alpha = np.ones(len(act))
         pending = np.ones(len(act), bool)
         best = {}
@@ -106,10 +108,11 @@ def newton(
             rt, _, it_info = model.evaluate(xt, Rt, hist.take(idx), _take(loads, idx), dt, tangent=False)
             nt = np.abs(_scaled(rt, ell)).max(-1)
             ok_f = it_info["feasible"] & np.all(np.isfinite(rt), -1)
-            st = np.abs(np.einsum("bi,bi->b", dq[sub].reshape(len(sub), -1), rt))
-            accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | (st <= 0.5 * s0[sub]))
+            et = it_info["energy"]
+            armijo = (slope[sub] < 0) & (et <= e0[sub] + 1e-4 * alpha[sub] * slope[sub])
+            accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | armijo)
             for j, k in enumerate(sub):
-                if ok_f[j] and (k not in best or nt[j] < best[k][0]):
+                if accept[j] or (ok_f[j] and (k not in best or nt[j] < best[k][0])):
                     best[k] = (
                         nt[j],
                         alpha[k],
@@ -128,9 +131,7 @@ def newton(
                 continue
             nt, a, xt, Rt, inf = best[k]
             if DEBUG:
-                print(
-                    f"it {iters[i]} member {i}: |r| {n0[k]:.3e} -> {nt:.3e} alpha {a:.4f}"
-                )
+                print(f"it {iters[i]} member {i}: |r| {n0[k]:.3e} -> {nt:.3e} alpha {a:.4f}")
             x[i], R[i] = xt, Rt
             norm[i] = nt
             for kk, vv in inf.items():

@@ -87,7 +87,7 @@ def solve_statics(
             break
         x, R = out.x, out.R
         hist = History(
-            x.copy(), R.copy(), hist.v, hist.w, out.info["eps_p"].copy(), hist.anchors, hist.normal_lag
+            x.copy(), R.copy(), hist.v, hist.w, out.info["eps_p"].copy(), hist.stretch, hist.normal_lag
         )
     tip = hist.x[0, -1] * 1e3
     rot = np.degrees(logm(hist.R[0, -1]))
