@@ -5,7 +5,9 @@ calibrated; the wrist pose comes with the observation). Then:
 
 * **hole annulus** — holder pixels on the entry face give a plane fit (its normal is the hole axis);
   the entry circle is fitted, with the known hole radius, to the midpoints of the face-plane
-  intersections of adjacent hole/holder pixel rays (the boundary lies between them);
+  intersections of adjacent hole/holder pixel rays (the boundary lies between them). Hole pixels count
+  only where they are seen behind the face plane (inside the bore). When the opening is hidden (e.g.
+  by the inserted rod) the centre of the holder's face square is used, the hole being centred in it;
 * **rod** — the rod points are ordered along their principal axis; the distal ``fit_length_mm`` is
   fitted with a cylinder of the known radius (Gauss–Newton on a point and direction); the endpoint is
   the farthest rod point along that axis (the flat distal face when it is visible). When the tip is
@@ -38,6 +40,9 @@ class EstimatorConfig:
     fit_length_mm: float = 30.0
     plane_band_mm: float = 0.6
     hole_behind_mm: float = 0.05  # a hole component must be seen this far behind the face plane
+    face_tolerance_mm: float = 3.0  # the seen face square may be this much smaller than the holder's
+    hidden_margin_mm: float = 5.0  # a visible end this close to the face may hide an inserted tip
+    square_agreement_mm: float = 1.0  # an entry-circle fit farther than this from the face centre is dropped
     min_rod_points: int = 8
     min_edge_points: int = 3
     iterations: int = 8
@@ -45,6 +50,10 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         if not self.fit_length_mm > 0:
             raise ValueError(f"estimator.fit_length_mm={self.fit_length_mm!r} must be > 0")
+        if not self.square_agreement_mm > 0:
+            raise ValueError(f"estimator.square_agreement_mm={self.square_agreement_mm!r} must be > 0")
+        if not self.face_tolerance_mm > 0:
+            raise ValueError(f"estimator.face_tolerance_mm={self.face_tolerance_mm!r} must be > 0")
         if not self.hole_behind_mm >= 0:
             raise ValueError(f"estimator.hole_behind_mm={self.hole_behind_mm!r} must be >= 0")
         if not self.plane_band_mm > 0:
@@ -251,6 +260,18 @@ class GeometryEstimator:
         self.task = task or TaskSpec()
         self.config = EstimatorConfig(**options)
 
+    def _face_square_centre(self, holder: np.ndarray, p0: np.ndarray, n: np.ndarray, F: np.ndarray):
+        """In-plane centre of the holder's entry face from its extreme points, if the whole face is seen."""
+        face = holder[np.abs((holder - p0) @ n) < self.config.plane_band_mm]
+        if len(face) < 20:
+            return None
+        uv = (face - p0) @ F[:, [0, 2]]
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        width = 2.0 * self.task.hole.holder_half_width_mm
+        if np.any(np.abs((hi - lo) - width) > self.config.face_tolerance_mm):
+            return None  # clipped by the image border or occluded at an edge
+        return 0.5 * (lo + hi)
+
     def estimate(
         self, obs: Observation, rod_diameter_mm: float | None = None, grasp: int | None = None
     ) -> Estimate:
@@ -303,9 +324,8 @@ class GeometryEstimator:
             m[HOLE] = keep
         hole_all = np.concatenate(hole) if hole else np.zeros((0, 3))
         counts["hole"] = len(hole_all)
-        if len(hole_all) == 0:
-            return _invalid("no hole pixels", **counts)
-        # --- entry circle from hole/holder boundary midpoints
+        # --- entry circle from hole/holder boundary midpoints; else the centre of the holder's face
+        # square (the hole is centred in it); else the centroid of the visible opening
         F = frame_from_tangent(n)  # columns: hole-frame x, y (= n), z in the world
         mids = []
         for v, m in zip(views, masks, strict=True):
@@ -315,12 +335,24 @@ class GeometryEstimator:
                 mids.append(0.5 * (_ray_plane(v, a, p0, n) + _ray_plane(v, b, p0, n)))
         mids = np.concatenate(mids) if mids else np.zeros((0, 3))
         counts["edge"] = len(mids)
+        square = self._face_square_centre(holder, p0, n, F)
+        circle = None
         if len(mids) >= cfg.min_edge_points:
-            uv = (mids - p0) @ F[:, [0, 2]]
-            cuv = fit_circle_known_radius(uv, r_hole)
+            circle = fit_circle_known_radius((mids - p0) @ F[:, [0, 2]], r_hole)
+            if square is not None and np.linalg.norm(circle - square) > cfg.square_agreement_mm:
+                circle = None  # a sliver of the opening: the fit is not constrained, trust the face
+        if circle is not None:
+            cuv, source = circle, "entry circle"
+        elif square is not None:
+            cuv, source = square, "holder face"
+        elif len(hole_all):
+            opening = np.concatenate(
+                [_ray_plane(v, np.argwhere(m[HOLE]), p0, n) for v, m in zip(views, masks, strict=True)]
+            )
+            cuv, source = ((opening - p0) @ F[:, [0, 2]]).mean(axis=0), "opening centroid"
         else:
-            opening = np.concatenate([_ray_plane(v, np.argwhere(v.labels == HOLE), p0, n) for v in views])
-            cuv = ((opening - p0) @ F[:, [0, 2]]).mean(axis=0)
+            return _invalid("neither the hole nor the whole holder face is visible", **counts)
+        counts["hole_source"] = source
         centre = p0 + F[:, 0] * cuv[0] + F[:, 2] * cuv[1]
         # --- rod: principal axis, distal cylinder fit, endpoint (points on or behind the entry-face
         # plane are mislabelled holder/hole surface, never visible rod, and are left out)
@@ -354,18 +386,17 @@ class GeometryEstimator:
         rod_masks = [m[ROD] for m in masks]
         upper = tip_upper_bound(views, rod_masks, q, tt, r_rod, lower)
         tip = q + (0.5 * (lower + upper) if np.isfinite(upper) else lower) * tt
-        # hidden tip: visible end at the entry face, near the hole -> extrapolate by arc length
+        # hidden tip: when the arc length from the grasp-band centre (gripper pose known) puts the tip
+        # past the entry face while the visible end stops near the face, the tip is inside the hole
         hidden = False
         tip_h = F.T @ (tip - centre)
-        if tip_h[1] > -1.5 and np.hypot(tip_h[0], tip_h[2]) < r_hole + r_rod and grasp is not None:
-            grip = obs.extras.get("gripper_position")
-            if grip is not None:
-                grip = np.asarray(grip, dtype=float)
-                arc = self.task.rod.length_mm - self.task.grasp.centre(grasp, self.task.rod)
-                base = q + ((grip - q) @ tt) * tt
-                ext = base + arc * tt
-                if (ext - tip) @ tt > 0:
-                    tip, hidden = ext, True
-                    tip_h = F.T @ (tip - centre)
+        grip = obs.extras.get("gripper_position")
+        if grasp is not None and grip is not None and tip_h[1] > -cfg.hidden_margin_mm:
+            arc = self.task.rod.length_mm - self.task.grasp.centre(grasp, self.task.rod)
+            grip = np.asarray(grip, dtype=float)
+            ext = q + ((grip - q) @ tt) * tt + arc * tt
+            ext_h = F.T @ (ext - centre)
+            if ext_h[1] > 0 and (ext - tip) @ tt > 0 and np.hypot(ext_h[0], ext_h[2]) < r_hole + r_rod:
+                tip, tip_h, hidden = ext, ext_h, True
         g = g_from_tip(tip_h, F.T @ tt)
         return Estimate(g, True, None, centre, n, tip, tt, hidden, counts)

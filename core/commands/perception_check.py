@@ -1,13 +1,14 @@
 """``rodforesight perception-check``: geometry-estimator accuracy against ground truth.
 
-Two regions per case of a case file (default: the 90 in-distribution cases): the case's initial
-configuration, and one seeded sample near the Stage 1 hand-off (radial ≤ 1.5 mm, depth -10 ± 1.5 mm,
-tilt ≤ 3°, the case's hole placement and grasp). Rods are straight (the analytic ground truth). Each is
-rendered at every requested resolution, segmented (``oracle``; ``noisy`` after ``--frames`` stationary
-frames so the tracker has memory, the estimate taken from the last) and estimated. Errors: radial
-‖(Δx, Δz)‖ and depth |Δd| in mm, tilt ‖(Δθx, Δθz)‖ in degrees; median and 95th percentile; invalid
-estimates are counted and left out of the statistics. Also counts how often the tip, hole and holder
-are in each camera's view.
+Three regions per case of a case file (default: the 90 in-distribution cases): the case's initial
+configuration; one seeded sample near the Stage 1 hand-off (radial ≤ 1.5 mm, depth -10 ± 1.5 mm,
+tilt ≤ 3°); one inside the hole (depth 0–18 mm, radial ≤ 0.4 mm, tilt ≤ 1°: the tip is hidden and
+extrapolated from the grasp); each with the case's hole placement and grasp. Rods are straight (the
+analytic ground truth). Each is rendered at every requested resolution, segmented (``oracle``;
+``noisy`` after ``--frames`` stationary frames so the tracker has memory, the estimate taken from the
+last) and estimated. Errors: radial ‖(Δx, Δz)‖ and depth |Δd| in mm, tilt ‖(Δθx, Δθz)‖ in degrees;
+median and 95th percentile; invalid estimates are counted and left out of the statistics. Also counts
+how often the tip, hole and holder are in each camera's view.
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ ROD, HOLE, HOLDER = 1, 2, 3
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the subcommand."""
-    p = sub.add_parser("perception-check", help="estimator accuracy vs ground truth (initial and hand-off)")
+    p = sub.add_parser(
+        "perception-check", help="estimator accuracy vs ground truth (initial, hand-off, inserted)"
+    )
     add_config_args(p)
     add_case_args(p)
     p.add_argument("--resolutions", type=int, nargs="+", default=[64, 128], help="image sizes (64 128)")
@@ -47,6 +50,13 @@ def handoff_sample(rng: np.random.Generator) -> np.ndarray:
     return np.array(
         [r * np.cos(a), r * np.sin(a), -10.0 + rng.uniform(-1.5, 1.5), t * np.cos(b), t * np.sin(b)]
     )
+
+
+def insertion_sample(rng: np.random.Generator) -> np.ndarray:
+    """A straight rod inside the hole: depth in [0, 18] mm, radial ≤ 0.4 mm, tilt ≤ 1° (tip hidden)."""
+    r, a = 0.4 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+    t, b = 1.0 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+    return np.array([r * np.cos(a), r * np.sin(a), rng.uniform(0.0, 18.0), t * np.cos(b), t * np.sin(b)])
 
 
 def _stats(errors: np.ndarray) -> dict:
@@ -70,7 +80,11 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ValueError(f"--frames={args.frames} must be >= 1")
     rng = np.random.default_rng(cfg.seed)
-    regions = {"initial": [c.initial_g for c in cases], "handoff": [handoff_sample(rng) for _ in cases]}
+    regions = {
+        "initial": [c.initial_g for c in cases],
+        "handoff": [handoff_sample(rng) for _ in cases],
+        "inserted": [insertion_sample(rng) for _ in cases],
+    }
     report = {
         "cases": len(cases),
         "seed": cfg.seed,

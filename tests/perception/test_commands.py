@@ -126,6 +126,6 @@ def test_perception_check_json(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["cases"] == 6
     rows = {(r["segmenter"], r["region"]): r for r in report["results"]}
-    assert set(rows) == {(s, g) for s in ("oracle", "noisy") for g in ("initial", "handoff")}
+    assert set(rows) == {(s, g) for s in ("oracle", "noisy") for g in ("initial", "handoff", "inserted")}
     assert rows["oracle", "handoff"]["radial_mm"]["median"] < 1.0
     assert (tmp_path / "pc" / "report.json").exists() and (tmp_path / "pc" / "config.json").exists()

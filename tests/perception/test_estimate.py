@@ -130,3 +130,20 @@ def test_cylinder_fit_recovers_the_axis_from_a_visible_half():
 def test_config_errors_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         GeometryEstimator(TASK, **{field: value})
+
+
+def test_estimates_track_a_cosserat_rollout_through_the_env():
+    from rodforesight.core.env import InsertionEnv
+
+    env = InsertionEnv(segmenter="oracle", resolution=128)
+    est = GeometryEstimator(env.task)
+    case = CASES[10]
+    env.reset(seed=0, options={"case": case})
+    worst = np.zeros(3)
+    for _ in range(8):
+        _, _, _, _, info = env.step(np.array([-0.8, 1.0, 0.6, 0.5, -0.4, 0.3]))
+        e = est.estimate(env.observation, rod_diameter_mm=case.diameter_mm, grasp=case.grasp)
+        assert e.valid
+        d = e.g - info["g"]
+        worst = np.maximum(worst, [np.hypot(d[0], d[1]), abs(d[2]), np.hypot(d[3], d[4])])
+    assert worst[0] < 0.6 and worst[1] < 1.0 and worst[2] < 0.5, worst
