@@ -1,0 +1,401 @@
+"""The Exudyn rod backend: geometrically exact beams, prescribed grasp band, penalty contact, implicit.
+
+Rod: 20 ``ObjectBeamGeometricallyExact`` elements (shear-deformable Cosserat beam, SE(3) interpolation)
+on ``NodeRigidBodyRxyz`` nodes (Tait-Bryan angles, far from their singularity for the task's tilts;
+the static solver does not converge with the Lie-group rotation-vector nodes). Grasp: the band's nodes
+have all six coordinates prescribed by coordinate constraints whose offsets follow the gripper
+(linear in time between exact end poses). Time integration: generalized-alpha (implicit, Newton).
+Contact: penalty springs between the ground and rod points (nodes and element midpoints), a Python
+user function of the point's position and velocity giving the normal force against the holder surface
+(face, entry edge, bore, bottom) and regularised Coulomb friction (dynamic coefficient, viscous below
+``friction_velocity``). Why: GeneralContact was 100× slower than real time here and does not finish with
+friction on these beams; the user-function connectors are differentiated numerically by Exudyn, so
+Newton keeps converging. Cost: one Python call per contact point per residual evaluation.
+No plasticity, no barrier contact.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from rodforesight.core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
+from rodforesight.core.cases import InsertionCase
+from rodforesight.core.geometry import Geometry, g_from_tip, straight_pose
+from rodforesight.core.task import TaskSpec
+
+from .hole import hole_distance
+from .rod import X_TO_Y, Section
+
+
+@dataclass(frozen=True)
+class ExudynOptions:
+    """Solver settings of the Exudyn backend (validated; errors name the field)."""
+
+    step_size: float = 1e-3
+    spectral_radius: float = 0.6
+    newton_tolerance: float = 1e-6
+    contact_stiffness: float = 1e6  # N/m, penalty on the surface gap
+    contact_damping: float = 50.0  # N s/m, on the normal approach velocity while in contact
+    friction_velocity: float = 1e-4  # m/s, Coulomb regularisation
+    midpoints: bool = True  # contact points at element midpoints as well as nodes
+    max_penetration_mm: float = 0.5
+    beam_damping: float = 1e-4  # stiffness-proportional section damping (s)
+
+    def __post_init__(self) -> None:
+        if not (0 < self.step_size <= 0.05):
+            raise ValueError(f"exudyn.step_size={self.step_size!r} must lie in (0, 0.05] s")
+        if not (0 <= self.spectral_radius <= 1):
+            raise ValueError(f"exudyn.spectral_radius={self.spectral_radius!r} must lie in [0, 1]")
+        for name in ("newton_tolerance", "contact_stiffness", "friction_velocity", "max_penetration_mm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"exudyn.{name}={getattr(self, name)!r} must be > 0")
+        if self.contact_damping < 0 or self.beam_damping < 0:
+            raise ValueError("exudyn.contact_damping and beam_damping must be >= 0")
+
+    @classmethod
+    def from_options(cls, options: dict[str, Any]) -> ExudynOptions:
+        """Build from a backend options table; unknown keys are an error listing the allowed ones."""
+        allowed = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - allowed)
+        if unknown:
+            raise ValueError(f"unknown exudyn option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+        return cls(**options)
+
+
+@dataclass(frozen=True)
+class ModelKey:
+    """What selects a built Exudyn system."""
+
+    material: str
+    diameter_mm: float
+    grasp: int
+
+
+@dataclass
+class ExudynState:
+    """Committed state: ODE2 coordinates and velocities, the gripper pose, and the time."""
+
+    time: float
+    key: ModelKey
+    q: np.ndarray
+    v: np.ndarray
+    gripper_position_mm: np.ndarray
+    gripper_rotation: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def copy(self) -> ExudynState:
+        """Deep, independent copy."""
+        return ExudynState(self.time, self.key, self.q.copy(), self.v.copy(), self.gripper_position_mm.copy(),
+                           self.gripper_rotation.copy(), dict(self.meta))
+
+
+def _rxyz(R: np.ndarray) -> np.ndarray:
+    import exudyn.rigidBodyUtilities as rbu
+
+    return np.asarray(rbu.RotationMatrix2RotXYZ(R))
+
+
+class _Model:
+    """One Exudyn system for a (material, diameter, grasp): rod, band drive, contact points."""
+
+    def __init__(self, task: TaskSpec, key: ModelKey, opts: ExudynOptions) -> None:
+        import exudyn as exu
+        from exudyn.itemInterface import (
+            LoadMassProportional,
+            MarkerBodyMass,
+            MarkerBodyPosition,
+            MarkerNodeCoordinate,
+            MarkerNodePosition,
+            NodePointGround,
+            NodeRigidBodyRxyz,
+            ObjectBeamGeometricallyExact,
+            ObjectConnectorCartesianSpringDamper,
+            ObjectConnectorCoordinate,
+            ObjectGround,
+        )
+        from exudyn.itemInterface import MarkerBodyPosition as _MBP
+
+        task = task.with_diameter(key.diameter_mm)
+        self.task, self.key, self.opts = task, key, opts
+        rod = task.rod
+        self.material = task.material(key.material)
+        self.L = rod.length_mm * 1e-3
+        n = rod.elements
+        self.s = np.linspace(0.0, self.L, n + 1)
+        s0, s1 = task.grasp.band(key.grasp, rod)
+        self.sc = 0.5 * (s0 + s1) * 1e-3
+        self.band = [i for i, v in enumerate(self.s) if s0 * 1e-3 - 1e-12 <= v <= s1 * 1e-3 + 1e-12]
+        self.SC = exu.SystemContainer()
+        mbs = self.mbs = self.SC.AddSystem()
+        sec = Section.circle(self.material, rod.radius_mm * 1e-3).exudyn(opts.beam_damping)
+        self.ref_angles = _rxyz(X_TO_Y)
+        self.ref_points = np.stack([np.zeros_like(self.s), self.s, np.zeros_like(self.s)], 1)
+        self.nodes = [
+            mbs.AddNode(NodeRigidBodyRxyz(referenceCoordinates=list(p) + list(self.ref_angles)))
+            for p in self.ref_points
+        ]
+        self.elems = [
+            mbs.AddObject(ObjectBeamGeometricallyExact(
+                nodeNumbers=[self.nodes[i], self.nodes[i + 1]], length=float(self.s[i + 1] - self.s[i]),
+                sectionData=sec))
+            for i in range(n)
+        ]
+        gvec = list(task.gravity_mps2)
+        for o in self.elems:
+            mbs.AddLoad(LoadMassProportional(markerNumber=mbs.AddMarker(MarkerBodyMass(bodyNumber=o)),
+                                             loadVector=gvec))
+        # band drive: all six coordinates of each band node follow offset user functions
+        gnode = mbs.AddNode(NodePointGround())
+        mg = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=gnode, coordinate=0))
+        self.drive_start = np.zeros((len(self.band), 6))
+        self.drive_end = np.zeros((len(self.band), 6))
+        self.drive_t = (0.0, 1.0)
+        for j, i in enumerate(self.band):
+            for c in range(6):
+                mc = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nodes[i], coordinate=c))
+                mbs.AddObject(ObjectConnectorCoordinate(
+                    markerNumbers=[mg, mc], offsetUserFunction=self._drive_fn(j, c)))
+        # contact points: ground marker at the origin and rod points
+        ground = mbs.AddObject(ObjectGround())
+        m0 = mbs.AddMarker(_MBP(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
+        self.contact_markers = []
+        for i in range(n + 1):
+            self.contact_markers.append(mbs.AddMarker(MarkerNodePosition(nodeNumber=self.nodes[i])))
+        if opts.midpoints:
+            for o in self.elems:
+                mk = mbs.AddMarker(MarkerBodyPosition(bodyNumber=o, localPosition=[0.0, 0.0, 0.0]))
+                self.contact_markers.append(mk)
+        hole = task.hole
+        self.hole_dims = (
+            (0.5 * rod.diameter_mm + hole.clearance_mm) * 1e-3, hole.depth_mm * 1e-3,
+            hole.holder_half_width_mm * 1e-3, hole.holder_depth_mm * 1e-3,
+        )
+        self.radius = rod.radius_mm * 1e-3
+        self.mu = task.contact.mu_dynamic
+        self.max_pen = np.zeros(1)
+        self.contact_objs = [
+            mbs.AddObject(ObjectConnectorCartesianSpringDamper(
+                markerNumbers=[m0, mk], stiffness=[0.0] * 3, damping=[0.0] * 3,
+                springForceUserFunction=self._contact_fn))
+            for mk in self.contact_markers
+        ]
+        mbs.Assemble()
+        self.n_ode2 = len(mbs.systemData.GetODE2Coordinates())
+        self.sim = self._settings()
+
+    # -- user functions ------------------------------------------------------------------------------
+    def _drive_fn(self, j: int, c: int):
+        def fn(mbs, t, itemNumber, lOffset):
+            t0, dt = self.drive_t
+            f = min(1.0, max(0.0, (t - t0) / dt))
+            return float(self.drive_start[j, c] + f * (self.drive_end[j, c] - self.drive_start[j, c]))
+
+        return fn
+
+    def contact_force(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float]:
+        """Force on the rod point at ``p`` moving with ``v`` (SI), and its surface gap (m)."""
+        d, nrm = hole_distance(p, *self.hole_dims)
+        gap = d - self.radius
+        if gap >= 0.0:
+            return np.zeros(3), gap
+        vn = float(np.dot(v, nrm))
+        fn = self.opts.contact_stiffness * (-gap) - self.opts.contact_damping * min(vn, 0.0)
+        fn = max(fn, 0.0)
+        vt = v - vn * nrm
+        speed = math.sqrt(float(np.dot(vt, vt)) + self.opts.friction_velocity**2)
+        return fn * nrm - self.mu * fn * vt / speed, gap
+
+    def _contact_fn(self, mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset):
+        f, gap = self.contact_force(np.asarray(displacement), np.asarray(velocity))
+        if -gap > self.max_pen[0]:
+            self.max_pen[0] = -gap
+        return list(-f)  # the connector applies -f to its second marker (the rod point)
+
+    def _settings(self):
+        import exudyn as exu
+
+        sim = exu.SimulationSettings()
+        sim.solution.file.write = False
+        ti = sim.timeIntegration
+        ti.verboseMode = 0
+        ti.generalizedAlpha.spectralRadius = self.opts.spectral_radius
+        ti.generalizedAlpha.computeInitialAccelerations = True
+        ti.newton.relativeTolerance = self.opts.newton_tolerance
+        ti.newton.absoluteTolerance = self.opts.newton_tolerance
+        ti.newton.maxIterations = 12
+        ti.adaptiveStep = True
+        ti.minimumStepSize = self.opts.step_size * 1e-3
+        sim.linearSolverType = exu.LinearSolverType.EigenSparse
+        sim.displayStatistics = False
+        sim.displayComputationTime = False
+        return sim
+
+    # -- state -------------------------------------------------------------------------------------
+    def band_targets(self, position_mm: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """Coordinates (displacement, angle offsets) of the band nodes for a gripper pose."""
+        c = position_mm * 1e-3
+        ang = _rxyz(rotation @ X_TO_Y) - self.ref_angles
+        out = np.zeros((len(self.band), 6))
+        for j, i in enumerate(self.band):
+            p = c + rotation @ np.array([0.0, self.s[i] - self.sc, 0.0])
+            out[j, :3] = p - self.ref_points[i]
+            out[j, 3:] = ang
+        return out
+
+    def straight_coordinates(self, position_mm: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """ODE2 coordinates of the straight rod held by a gripper at this pose."""
+        q = np.zeros(self.n_ode2)
+        c = position_mm * 1e-3
+        ang = _rxyz(rotation @ X_TO_Y) - self.ref_angles
+        for i, nd in enumerate(self.nodes):
+            p = c + rotation @ np.array([0.0, self.s[i] - self.sc, 0.0])
+            idx = self.mbs.GetNodeODE2Index(nd)
+            q[idx : idx + 3] = p - self.ref_points[i]
+            q[idx + 3 : idx + 6] = ang
+        return q
+
+    def load(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Set the initial configuration (where the next solve starts) and the current one."""
+        import exudyn as exu
+
+        sd = self.mbs.systemData
+        for cfg in (exu.ConfigurationType.Initial, exu.ConfigurationType.Current):
+            sd.SetODE2Coordinates(list(q), configuration=cfg)
+            sd.SetODE2Coordinates_t(list(v), configuration=cfg)
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """Current coordinates and velocities."""
+        sd = self.mbs.systemData
+        return np.array(sd.GetODE2Coordinates()), np.array(sd.GetODE2Coordinates_t())
+
+    def positions(self, q: np.ndarray) -> np.ndarray:
+        """Node positions (m) for coordinates ``q``."""
+        out = np.empty((len(self.nodes), 3))
+        for i, nd in enumerate(self.nodes):
+            idx = self.mbs.GetNodeODE2Index(nd)
+            out[i] = self.ref_points[i] + q[idx : idx + 3]
+        return out
+
+    def tip_rotation(self, q: np.ndarray) -> np.ndarray:
+        """Section rotation (rod axis on body +y) of the tip node."""
+        import exudyn.rigidBodyUtilities as rbu
+
+        idx = self.mbs.GetNodeODE2Index(self.nodes[-1])
+        R = np.asarray(rbu.RotXYZ2RotationMatrix(self.ref_angles + q[idx + 3 : idx + 6]))
+        return R @ X_TO_Y.T
+
+
+class ExudynBackend(RodBackend):
+    """Rod insertion in Exudyn (see the module docstring for the model and its cost)."""
+
+    name = "exudyn"
+    capabilities = Capabilities(
+        statics=True, plasticity=False, barrier_contact=False, friction=True, batch=False, exact_copy=True
+    )
+
+    def __init__(self, task: TaskSpec | None = None, **options: Any) -> None:
+        super().__init__(task)
+        self.options = ExudynOptions.from_options(options)
+        self._models: dict[ModelKey, _Model] = {}
+
+    def _model(self, key: ModelKey) -> _Model:
+        if key not in self._models:
+            if len(self._models) >= 8:
+                self._models.pop(next(iter(self._models)))
+            self._models[key] = _Model(self.task, key, self.options)
+        return self._models[key]
+
+    def reset(self, case: InsertionCase) -> ExudynState:
+        """Straight rod at the case's initial distal geometry, at rest."""
+        key = ModelKey(case.material, float(case.diameter_mm), int(case.grasp))
+        m = self._model(key)
+        task = self.task.with_diameter(case.diameter_mm)
+        pose = straight_pose(case.initial_g, task.rod.length_mm)
+        c = pose.point(task.grasp.centre(case.grasp, task.rod))
+        q = m.straight_coordinates(c, pose.rotation)
+        return ExudynState(0.0, key, q, np.zeros_like(q), c, pose.rotation.copy(), {"case": case.id})
+
+    def step(self, state: ExudynState, action: np.ndarray, dt: float = 0.05) -> tuple[ExudynState, StepInfo]:
+        """One control interval with generalized-alpha; a failed solve returns the input state."""
+        import exudyn as exu
+
+        from rodforesight.core.geometry import rotvec_to_matrix
+
+        a = np.asarray(action, dtype=float)
+        if a.shape != (6,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be 6 finite numbers [dx, dy, dz, rx, ry, rz], got {a.tolist()}")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
+        m = self._model(state.key)
+        c1 = state.gripper_position_mm + a[:3]
+        R1 = rotvec_to_matrix(np.radians(a[3:])) @ state.gripper_rotation
+        m.drive_start = m.band_targets(state.gripper_position_mm, state.gripper_rotation)
+        m.drive_end = m.band_targets(c1, R1)
+        m.drive_t = (state.time, dt)
+        m.load(state.q, state.v)
+        m.max_pen[0] = 0.0
+        sim = m.sim
+        steps = max(1, int(round(dt / self.options.step_size)))
+        sim.timeIntegration.startTime = state.time
+        sim.timeIntegration.endTime = state.time + dt
+        sim.timeIntegration.numberOfSteps = steps
+        t0 = time.perf_counter()
+        try:
+            ok = bool(m.mbs.SolveDynamic(sim, solverType=exu.DynamicSolverType.GeneralizedAlpha,
+                                         showHints=False, showCausingItems=False))
+            reason = None if ok else "exudyn: Newton did not converge (step size reduced to its minimum)"
+        except Exception as exc:  # Exudyn raises SolverError on nonconvergence
+            ok, reason = False, f"exudyn: {type(exc).__name__}: {exc}"
+        q, v = m.read()
+        if ok and not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            ok, reason = False, "exudyn: non-finite coordinates"
+        pen_mm = float(m.max_pen[0]) * 1e3
+        if ok and pen_mm > self.options.max_penetration_mm:
+            ok, reason = False, (f"exudyn: penetration {pen_mm:.3g} mm exceeds max_penetration_mm="
+                                 f"{self.options.max_penetration_mm} (contact cannot resolve the motion)")
+        if not ok:
+            return state, StepInfo(False, substeps=steps, reason=reason)
+        force, count, gmin = np.zeros(3), 0, math.inf
+        pos, vel = m.positions(q), m.positions(v) - m.ref_points
+        pts, vels = list(pos), list(vel)
+        if self.options.midpoints:
+            pts += list(0.5 * (pos[1:] + pos[:-1]))
+            vels += list(0.5 * (vel[1:] + vel[:-1]))
+        for p, pv in zip(pts, vels, strict=True):
+            f, gap = m.contact_force(p, pv)
+            gmin = min(gmin, gap)
+            if gap < 0:
+                force += f
+                count += 1
+        new = ExudynState(state.time + dt, state.key, q, v, c1, R1, dict(state.meta))
+        info = StepInfo(True, substeps=steps, contact_force_n=force, contact_count=count,
+                        min_gap_mm=gmin * 1e3,
+                        extras={"max_penetration_mm": pen_mm, "wall_s": time.perf_counter() - t0})
+        return new, info
+
+    def geometry(self, state: ExudynState) -> Geometry:
+        """Node centreline (mm); tip tangent from the tip node's section frame."""
+        m = self._model(state.key)
+        pts = m.positions(state.q) * 1e3
+        t = m.tip_rotation(state.q)[:, 1]
+        return Geometry(g=g_from_tip(pts[-1], t), centreline=pts, radius_mm=0.5 * state.key.diameter_mm,
+                        gripper_position=state.gripper_position_mm.copy(),
+                        gripper_rotation=state.gripper_rotation.copy(), time_s=state.time)
+
+    def statics(self, problem: StaticsProblem) -> StaticsResult:
+        """Cantilever equilibrium with Exudyn's static solver (see :mod:`.statics`)."""
+        from .statics import solve_statics
+
+        return solve_statics(problem, self.options)
+
+    def describe(self) -> dict[str, Any]:
+        """Name, capabilities, engine version and solver options."""
+        import exudyn as exu
+
+        return {**super().describe(), "engine": f"exudyn {exu.__version__}",
+                "options": {f.name: getattr(self.options, f.name) for f in fields(self.options)}}

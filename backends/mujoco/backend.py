@@ -1,0 +1,257 @@
+"""The MuJoCo rod backend: quasi-static insertion of a discrete elastic rod into a box-built blind hole.
+
+Model: MuJoCo >= 4 ``flexcomp dim=1`` rod (discrete elastic rod: bending + twist from ``young`` and
+``poisson``, stretching held by an edge equality), ``integrator="discrete"``. The grasp band's vertices
+are pinned to a massive, gravity-compensated gripper body on a free joint whose pose and velocity are
+prescribed before every substep (linear interpolation across the control interval).
+Contact: MuJoCo's soft constraints (solref/solimp on both rod and holder), elliptic Coulomb cone with the
+task's dynamic friction coefficient (MuJoCo has a single coefficient). No plasticity, no barrier.
+On ``mujoco < 4`` the legacy cable plugin builds the same rod (see :mod:`.legacy`), chosen in
+:func:`.model.build_model` alone.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from rodforesight.core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
+from rodforesight.core.cases import InsertionCase
+from rodforesight.core.geometry import Geometry, g_from_tip, straight_pose
+from rodforesight.core.task import TaskSpec
+
+from .gripper import GripperPose, check_action, quat_from_matrix
+from .model import BuiltModel, ModelKey, build_model
+
+
+@dataclass(frozen=True)
+class MujocoOptions:
+    """Solver settings of the MuJoCo backend (validated; errors name the field)."""
+
+    timestep: float = 2e-4
+    solref_timeconst: float = 4e-4
+    solimp: tuple[float, float, float] = (0.99, 0.9999, 1e-4)
+    friction: str = "dynamic"  # which task coefficient MuJoCo's single Coulomb coefficient takes
+    max_penetration_mm: float = 0.5
+    max_speed_mps: float = 5.0
+    bore_segments: int = 24
+    statics_tolerance: float = 1e-10  # max |qvel| (m/s) at which a static solve counts as settled
+    statics_max_steps: int = 40000
+
+    def __post_init__(self) -> None:
+        if not (0 < self.timestep <= 5e-3):
+            raise ValueError(f"mujoco.timestep={self.timestep!r} must lie in (0, 5e-3] s")
+        if self.solref_timeconst < 2 * self.timestep:
+            raise ValueError(
+                f"mujoco.solref_timeconst={self.solref_timeconst!r} must be >= 2 × timestep={self.timestep}"
+            )
+        if self.friction not in ("dynamic", "static"):
+            raise ValueError(f"mujoco.friction={self.friction!r} is not allowed; allowed: dynamic, static")
+        if self.max_penetration_mm <= 0 or self.max_speed_mps <= 0:
+            raise ValueError("mujoco.max_penetration_mm and max_speed_mps must be > 0")
+        if len(self.solimp) != 3:
+            raise ValueError(f"mujoco.solimp={self.solimp!r} must have three values")
+
+    @classmethod
+    def from_options(cls, options: dict[str, Any]) -> MujocoOptions:
+        """Build from a backend options table; unknown keys are an error listing the allowed ones."""
+        allowed = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - allowed)
+        if unknown:
+            raise ValueError(f"unknown mujoco option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+        opts = dict(options)
+        if "solimp" in opts:
+            opts["solimp"] = tuple(float(v) for v in opts["solimp"])
+        return cls(**opts)
+
+
+@dataclass
+class MujocoState:
+    """A committed MuJoCo state: the full physics vector (incl. mjSTATE_PLASTIC) plus the gripper pose."""
+
+    time: float
+    key: ModelKey
+    physics: np.ndarray
+    gripper: GripperPose
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def copy(self) -> MujocoState:
+        """Deep, independent copy."""
+        return MujocoState(
+            self.time,
+            self.key,
+            self.physics.copy(),
+            GripperPose(self.gripper.position_mm.copy(), self.gripper.rotation.copy()),
+            dict(self.meta),
+        )
+
+
+class MujocoBackend(RodBackend):
+    """Rod insertion in MuJoCo (see module docstring for the model and its limits)."""
+
+    name = "mujoco"
+    MODEL_CACHE = 16  # compiled scenes kept; older ones are rebuilt on demand
+    capabilities = Capabilities(
+        statics=True, plasticity=False, barrier_contact=False, friction=True, batch=False, exact_copy=True
+    )
+
+    def __init__(self, task: TaskSpec | None = None, **options: Any) -> None:
+        super().__init__(task)
+        self.options = MujocoOptions.from_options(options)
+        self._models: dict[ModelKey, BuiltModel] = {}
+
+    # -- model cache -------------------------------------------------------------------------------
+    def _built(self, key: ModelKey) -> BuiltModel:
+        if key not in self._models:
+            if len(self._models) >= self.MODEL_CACHE:
+                self._models.pop(next(iter(self._models)))
+            self._models[key] = build_model(self.task, key, self.options)
+        return self._models[key]
+
+    def _key(self, case: InsertionCase) -> ModelKey:
+        return ModelKey(case.material, float(case.diameter_mm), int(case.grasp))
+
+    # -- RodBackend --------------------------------------------------------------------------------
+    def reset(self, case: InsertionCase) -> MujocoState:
+        """Straight rod at the case's initial distal geometry, at rest, gripper at the band centre."""
+        import mujoco
+
+        key = self._key(case)
+        bm = self._built(key)
+        task = self.task.with_diameter(case.diameter_mm)
+        pose = straight_pose(case.initial_g, task.rod.length_mm)
+        sc = task.grasp.centre(case.grasp, task.rod)
+        grip = GripperPose(pose.point(sc), pose.rotation)
+        mujoco.mj_resetData(bm.model, bm.data)
+        self._set_gripper(bm, grip, np.zeros(6), 1.0)
+        mujoco.mj_forward(bm.model, bm.data)
+        return MujocoState(0.0, key, bm.get_state(), grip, {"case": case.id})
+
+    def step(self, state: MujocoState, action: np.ndarray, dt: float = 0.05) -> tuple[MujocoState, StepInfo]:
+        """Advance one control interval; on instability or excess penetration return the input state."""
+        import mujoco
+
+        a = check_action(action)
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
+        bm = self._built(state.key)
+        m, d = bm.model, bm.data
+        bm.set_state(state.physics)
+        n = max(1, int(round(dt / m.opt.timestep)))
+        max_pen = 0.0
+        rate = a / (n * m.opt.timestep)  # per second
+        for k in range(n):
+            self._set_gripper(bm, state.gripper.moved(a, k / n), rate, 1.0)
+            mujoco.mj_step(m, d)
+            if d.ncon:
+                dist = d.contact.dist[: d.ncon]
+                max_pen = max(max_pen, float(-dist.min()) * 1e3)
+            if (k + 1) % 25 == 0 or k + 1 == n:
+                bad = self._failure(bm, max_pen)
+                if bad:
+                    return state, StepInfo(False, substeps=k + 1, reason=bad)
+        self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6), 1.0)
+        info = self._contact_info(bm, n, max_pen)
+        new = MujocoState(
+            state.time + dt, state.key, bm.get_state(), state.gripper.moved(a, 1.0), dict(state.meta)
+        )
+        return new, info
+
+    def _failure(self, bm: BuiltModel, max_pen_mm: float) -> str | None:
+        d = bm.data
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            return "mujoco: non-finite state (simulation diverged)"
+        speed = float(np.abs(np.delete(d.qvel, np.s_[bm.gripper_vadr : bm.gripper_vadr + 6])).max())
+        if speed > self.options.max_speed_mps:
+            return f"mujoco: rod speed {speed:.3g} m/s exceeds max_speed_mps (unstable)"
+        if max_pen_mm > self.options.max_penetration_mm:
+            return (
+                f"mujoco: penetration {max_pen_mm:.3g} mm exceeds max_penetration_mm="
+                f"{self.options.max_penetration_mm} (the motion cannot be resolved by contact)"
+            )
+        return None
+
+    def _contact_info(self, bm: BuiltModel, substeps: int, max_pen_mm: float) -> StepInfo:
+        import mujoco
+
+        m, d = bm.model, bm.data
+        total = np.zeros(3)
+        f6 = np.zeros(6)
+        gaps = []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = np.asarray(c.frame).reshape(3, 3)  # rows: normal, tangent1, tangent2
+            fw = frame.T @ f6[:3]
+            # the force on the rod: MuJoCo's normal points from geom 1 to geom 2
+            total += fw if c.geom[0] >= 0 and bm.is_holder_geom(c.geom[0]) else -fw
+            gaps.append(c.dist * 1e3)
+        return StepInfo(
+            True,
+            substeps=substeps,
+            contact_force_n=total,
+            contact_count=int(d.ncon),
+            min_gap_mm=float(min(gaps)) if gaps else float("inf"),
+            extras={"max_penetration_mm": max_pen_mm},
+        )
+
+    def geometry(self, state: MujocoState) -> Geometry:
+        """Vertex centreline (mm), distal geometry from the tip vertex and the last edge."""
+        bm = self._built(state.key)
+        bm.set_state(state.physics)
+        import mujoco
+
+        mujoco.mj_kinematics(bm.model, bm.data)
+        mujoco.mj_flex(bm.model, bm.data) if hasattr(mujoco, "mj_flex") else None
+        pts = bm.centreline_mm()
+        t = pts[-1] - pts[-2]
+        t /= np.linalg.norm(t)
+        return Geometry(
+            g=g_from_tip(pts[-1], t),
+            centreline=pts,
+            radius_mm=0.5 * state.key.diameter_mm,
+            gripper_position=state.gripper.position_mm.copy(),
+            gripper_rotation=state.gripper.rotation.copy(),
+            time_s=state.time,
+        )
+
+    def statics(self, problem: StaticsProblem) -> StaticsResult:
+        """Cantilever equilibrium by damped dynamics to rest (see :mod:`.statics`)."""
+        from .statics import solve_statics
+
+        return solve_statics(problem, self.options)
+
+    def describe(self) -> dict[str, Any]:
+        """Name, capabilities, engine version and solver options."""
+        import mujoco
+
+        from .model import rod_path
+
+        return {
+            **super().describe(),
+            "engine": f"mujoco {mujoco.__version__}",
+            "rod_model": rod_path(),
+            "options": {f.name: getattr(self.options, f.name) for f in fields(self.options)},
+        }
+
+    @staticmethod
+    def _set_gripper(bm: BuiltModel, grip: GripperPose, rate: np.ndarray, _unused: float) -> None:
+        """Prescribed gripper pose; ``rate`` = action per second (mm/s, deg/s) gives its velocity."""
+        w_world = np.radians(rate[3:6])
+        bm.set_gripper(grip.position_mm * 1e-3, quat_from_matrix(grip.rotation), rate[:3] * 1e-3,
+                       grip.rotation.T @ w_world)
+
+
+_ENGINE_WARNINGS: list[str] = []
+
+
+def _record_warning(msg: str) -> None:
+    _ENGINE_WARNINGS.append(str(msg).strip())
+
+
+def wall_clock() -> float:
+    """Monotonic seconds (kept here so statics and stepping time the same way)."""
+    return _time.perf_counter()
