@@ -91,30 +91,29 @@ def write_views(frames, renderer, out: Path, title: str) -> list[str]:
 
 
 def plot_scene(task: TaskSpec, geometry: Geometry, case: InsertionCase, path: Path, cameras=()) -> None:
-    """3-D plot (hole frame) of the rod centreline, gripper, hole entry circle, holder block and cameras."""
+    """Hole-frame plot of rod, gripper, hole and holder: a 3-D view plus top (x–y) and side (z–y) views."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection="3d")
     c = np.asarray(geometry.centreline)
-    # plot with the hole-frame y (insertion axis) horizontal, z up
+    gp = np.asarray(geometry.gripper_position)
+    rh = 0.5 * task.hole.diameter_mm(2.0 * geometry.radius_mm)
+    w, D, depth = task.hole.holder_half_width_mm, task.hole.holder_depth_mm, task.hole.depth_mm
+    a = np.linspace(0, 2 * np.pi, 60)
+    corners = np.array([[x, y, z] for x in (-w, w) for y in (0, D) for z in (-w, w)])
+    edges = [(i, j) for i in range(8) for j in range(i + 1, 8) if np.sum(corners[i] != corners[j]) == 1]
+    fig = plt.figure(figsize=(15, 5.5))
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
     ax.plot(c[:, 0], c[:, 1], c[:, 2], color="orange", lw=4, label="rod centreline")
     ax.scatter(*c[-1], color="red", s=25, label="tip")
-    gp = np.asarray(geometry.gripper_position)
     ax.scatter(*gp, color="magenta", s=60, marker="s", label="gripper (band centre)")
-    rh = 0.5 * task.hole.diameter_mm(2.0 * geometry.radius_mm)
-    a = np.linspace(0, 2 * np.pi, 60)
     ax.plot(rh * np.cos(a), np.zeros_like(a), rh * np.sin(a), color="blue", lw=2, label="hole entry")
-    ax.plot(rh * np.cos(a), np.full_like(a, task.hole.depth_mm), rh * np.sin(a), color="blue", lw=1, ls=":")
-    w, D = task.hole.holder_half_width_mm, task.hole.holder_depth_mm
-    corners = np.array([[x, y, z] for x in (-w, w) for y in (0, D) for z in (-w, w)])
-    for i in range(8):
-        for j in range(i + 1, 8):
-            if np.sum(corners[i] != corners[j]) == 1:
-                ax.plot(*corners[[i, j]].T, color="gray", lw=1)
+    ax.plot(rh * np.cos(a), np.full_like(a, depth), rh * np.sin(a), color="blue", lw=1, ls=":")
+    ax.plot([0, 0], [-100, D], [0, 0], color="blue", lw=0.8, ls="--", label="hole axis")
+    for i, j in edges:
+        ax.plot(*corners[[i, j]].T, color="gray", lw=1)
     off = np.asarray(case.hole_offset_mm)
     for cam in cameras:
         p = cam.position - off
@@ -128,9 +127,25 @@ def plot_scene(task: TaskSpec, geometry: Geometry, case: InsertionCase, path: Pa
     mid, span = pts.mean(0), (pts.max(0) - pts.min(0)).max() / 2
     for setter, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
         setter(m - span, m + span)
+    ax.legend(loc="upper left", fontsize=7)
+    # orthographic views: no perspective ambiguity about where the tip is relative to the hole
+    for k, (col, name) in enumerate(((0, "x"), (2, "z")), start=2):
+        ax2 = fig.add_subplot(1, 3, k)
+        ax2.add_patch(plt.Rectangle((0, -w), D, 2 * w, color="lightgray", label="holder"))
+        ax2.add_patch(plt.Rectangle((0, -rh), depth, 2 * rh, color="royalblue", label="hole"))
+        ax2.plot(c[:, 1], c[:, col], color="orange", lw=3, label="rod")
+        ax2.scatter(c[-1, 1], c[-1, col], color="red", s=20, zorder=3, label="tip")
+        ax2.scatter(gp[1], gp[col], color="magenta", marker="s", s=40, zorder=3, label="gripper")
+        ax2.axhline(0, color="blue", lw=0.6, ls="--")
+        ax2.set_aspect("equal")
+        ax2.set_xlabel("y (mm, into hole)")
+        ax2.set_ylabel(f"{name} (mm)")
+        ax2.set_title("top view (x–y)" if name == "x" else "side view (z–y)")
+        ax2.grid(alpha=0.3)
+        ax2.legend(fontsize=7, loc="best")
     g = np.asarray(geometry.g)
-    ax.set_title(f"{case.id}: g = [{', '.join(f'{v:.1f}' for v in g)}] (hole frame)")
-    ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle(f"{case.id}: g = [{', '.join(f'{v:.1f}' for v in g)}] (x, z, d mm; θx, θz deg; hole frame)")
+    fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
 
