@@ -75,7 +75,8 @@ class Estimate:
     tip: np.ndarray | None = None
     rod_axis: np.ndarray | None = None
     tip_hidden: bool = False
-    counts: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)  # points used per primitive
+    hole_source: str | None = None  # "entry circle", "holder face" or "opening centroid"
 
 
 def _invalid(reason: str, **counts) -> Estimate:
@@ -352,7 +353,6 @@ class GeometryEstimator:
             cuv, source = ((opening - p0) @ F[:, [0, 2]]).mean(axis=0), "opening centroid"
         else:
             return _invalid("neither the hole nor the whole holder face is visible", **counts)
-        counts["hole_source"] = source
         centre = p0 + F[:, 0] * cuv[0] + F[:, 2] * cuv[1]
         # --- rod: principal axis, distal cylinder fit, endpoint (points on or behind the entry-face
         # plane are mislabelled holder/hole surface, never visible rod, and are left out)
@@ -399,4 +399,4 @@ class GeometryEstimator:
             if ext_h[1] > 0 and (ext - tip) @ tt > 0 and np.hypot(ext_h[0], ext_h[2]) < r_hole + r_rod:
                 tip, tip_h, hidden = ext, ext_h, True
         g = g_from_tip(tip_h, F.T @ tt)
-        return Estimate(g, True, None, centre, n, tip, tt, hidden, counts)
+        return Estimate(g, True, None, centre, n, tip, tt, hidden, counts, source)

@@ -131,3 +131,31 @@ def test_both_views_at_64_render_within_5_ms():
         r.render(geom, (8.0, 6.0, -8.0))
         times.append(time.perf_counter() - t)
     assert np.median(times) <= 5e-3, f"median {np.median(times) * 1e3:.2f} ms"
+
+
+def test_tip_hole_and_holder_in_view_for_every_committed_case():
+    """Side camera: tip, hole centre and all holder corners project inside the image (1 px margin) for
+    every initial configuration of every committed case set, and at the hand-off / full depth; the wrist
+    camera always sees the tip."""
+    from rodforesight.core.cases import load_cases
+    from rodforesight.core.commands._common import cases_dir
+
+    side = side_camera(64)
+    w, D = TASK.hole.holder_half_width_mm, TASK.hole.holder_depth_mm
+    corners = np.array([[x, y, z] for x in (-w, w) for y in (0.0, D) for z in (-w, w)])
+    n = 0
+    for path in sorted(cases_dir().glob("*.json")):
+        for case in load_cases(path):
+            off = np.asarray(case.hole_offset_mm)
+            for g in (
+                case.initial_g,
+                np.array([0.0, 0.0, -10.0, 0.0, 0.0]),
+                np.array([0.0, 0.0, 20.0, 0.0, 0.0]),
+            ):
+                geom = straight_geometry(TASK, g, case.grasp, case.diameter_mm)
+                assert side.in_view(geom.tip + off, margin_px=1.0), (path.name, case.id, g)
+                wrist = wrist_camera(geom.gripper_position + off, geom.gripper_rotation, 64)
+                assert wrist.in_view(geom.tip + off, margin_px=1.0), (path.name, case.id, g)
+            assert side.in_view(off, margin_px=1.0) and np.all(side.in_view(corners + off, margin_px=1.0))
+            n += 1
+    assert n >= 90 + 256
