@@ -101,6 +101,7 @@ class MujocoBackend(RodBackend):
     def __init__(self, task: TaskSpec | None = None, **options: Any) -> None:
         super().__init__(task)
         self.options = MujocoOptions.from_options(options)
+        _install_warning_hook()
         self._models: dict[ModelKey, BuiltModel] = {}
 
     # -- model cache -------------------------------------------------------------------------------
@@ -250,6 +251,20 @@ _ENGINE_WARNINGS: list[str] = []
 
 def _record_warning(msg: str) -> None:
     _ENGINE_WARNINGS.append(str(msg).strip())
+    del _ENGINE_WARNINGS[:-100]
+
+
+def _install_warning_hook() -> None:
+    """Collect MuJoCo warnings (instead of stderr and a MUJOCO_LOG.TXT in the working folder)."""
+    import mujoco
+
+    if hasattr(mujoco, "set_mju_user_warning"):
+        mujoco.set_mju_user_warning(_record_warning)
+
+
+def engine_warnings() -> list[str]:
+    """The most recent MuJoCo warnings of this process (at most 100)."""
+    return list(_ENGINE_WARNINGS)
 
 
 def wall_clock() -> float:

@@ -48,10 +48,17 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
     M = np.asarray(problem.tip_moment_nm, dtype=float)
     ramp = max(1, problem.load_steps) * 50
     steps, converged = 0, False
+    legacy = rod_path() != "flexcomp"
     for steps in range(1, options.statics_max_steps + 1):
         f = min(1.0, steps / ramp)
-        data.xfrc_applied[tip_body, :3] = f * F
-        data.xfrc_applied[tip_body, 3:] = f * M
+        if legacy:  # cable bodies: apply at the tip point, not at the segment's centre of mass
+            data.qfrc_applied[:] = 0.0
+            mujoco.mj_kinematics(model, data)
+            tip_point = read(model, data)[-1]
+            mujoco.mj_applyFT(model, data, f * F, f * M, tip_point, tip_body, data.qfrc_applied)
+        else:
+            data.xfrc_applied[tip_body, :3] = f * F
+            data.xfrc_applied[tip_body, 3:] = f * M
         mujoco.mj_step(model, data)
         if not np.all(np.isfinite(data.qpos)):
             break
