@@ -52,6 +52,19 @@ class ExecutorConfig:
 
 
 @dataclass
+class PerceptionConfig:
+    """Renderer and geometry estimator (perception plugins) and the camera resolution."""
+
+    renderer: str = "raycast"
+    estimator: str = "geometry"
+    resolution: int = 64
+
+    def __post_init__(self) -> None:
+        if not 8 <= self.resolution <= 1024:
+            raise ConfigError(f"perception.resolution={self.resolution} must lie in [8, 1024]")
+
+
+@dataclass
 class RunConfig:
     """Everything a run needs; written, resolved, beside its outputs."""
 
@@ -60,6 +73,7 @@ class RunConfig:
     cases: CaseSetSpec = field(default_factory=CaseSetSpec)
     backend: Component = field(default_factory=lambda: Component("cosserat"))
     segmenter: Component = field(default_factory=lambda: Component("noisy"))
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     stage1: Component = field(default_factory=lambda: Component("servo"))
     stage2: Component = field(default_factory=lambda: Component("expert"))
     world_model: Component = field(default_factory=lambda: Component("none"))
@@ -219,6 +233,11 @@ def validate_components(config: RunConfig, registry: Any) -> None:
         names = registry.names(kind)
         if comp.type != "none" and comp.type not in names:
             raise ConfigError(f"{attr}.type={comp.type!r} is not registered; allowed: {', '.join(names)}")
+    for attr in ("renderer", "estimator"):
+        name = getattr(config.perception, attr)
+        names = registry.names("perception")
+        if name not in names:
+            raise ConfigError(f"perception.{attr}={name!r} is not registered; allowed: {', '.join(names)}")
 
 
 def versions() -> dict[str, str]:

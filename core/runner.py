@@ -64,6 +64,7 @@ class EpisodeResult:
     failure: str | None = None
     steps: list[StepRecord] = field(default_factory=list)
     wall_s: float = 0.0
+    snapshots: dict[str, Any] = field(default_factory=dict, repr=False)  # observations at hand-off and end
 
     @property
     def success(self) -> bool:
@@ -83,6 +84,7 @@ class EpisodeResult:
     def to_dict(self, with_steps: bool = True) -> dict[str, Any]:
         """JSON-ready view."""
         d = asdict(self)
+        d.pop("snapshots")
         d.update(success=self.success, handoff_radial_mm=self.handoff_radial_mm,
                  handoff_tilt_deg=self.handoff_tilt_deg)
         if not with_steps:
@@ -195,11 +197,13 @@ def run_episode(plant: Plant, case: InsertionCase, task: TaskSpec, servo: Stage1
     servo.reset(context)
     frame = run_stage1(plant, servo, task, frame, result)
     if result.stage1_success:
+        result.snapshots["handoff"] = frame.observation
         plant.new_semantic_history()
         policy.reset(context)
         frame = plant.hold()
         frame = run_stage2(plant, policy, world_model, task, frame, np.random.default_rng(seed), result)
     result.final_g = [float(v) for v in frame.info["geometry"].g]
+    result.snapshots["end"] = frame.observation
     result.wall_s = time.perf_counter() - t0
     return result
 

@@ -22,7 +22,7 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """Resolve the run config from the common arguments."""
-    overrides = list(getattr(args, "overrides", []) or [])
+    overrides = list(getattr(args, "overrides", []) or []) + executor_overrides(args)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
     return load_config(getattr(args, "config", None), overrides, getattr(args, "backend", None))
@@ -47,3 +47,22 @@ def cases_from_args(args: argparse.Namespace) -> list[InsertionCase]:
     if getattr(args, "case", None):
         cases = [find_case(cases, args.case)]
     return cases
+
+
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """``--executor serial|process|ray``, ``--workers N``, ``--ray-address ADDR``."""
+    p.add_argument("--executor", choices=("serial", "process", "ray"), help="where jobs run (executor.type)")
+    p.add_argument("--workers", type=int, help="parallel workers (executor.workers)")
+    p.add_argument("--ray-address", help="connect to this Ray cluster instead of starting a local one")
+
+
+def executor_overrides(args: argparse.Namespace) -> list[str]:
+    """``--set`` assignments for the executor flags that were given."""
+    out = []
+    if getattr(args, "executor", None):
+        out.append(f'executor.type="{args.executor}"')
+    if getattr(args, "workers", None):
+        out.append(f"executor.workers={args.workers}")
+    if getattr(args, "ray_address", None):
+        out.append(f'executor.ray_address="{args.ray_address}"')
+    return out
