@@ -17,7 +17,9 @@ Stage rules (SPEC.md; :class:`~rodforesight.core.task.Stage1Spec`, :class:`Stage
 Both stages fail on solver nonconvergence (``terminated``, ``info["failure"] = "nonconvergence"``);
 exhausting the control budget ends the episode with ``truncated`` and ``info["failure"] =
 "control_budget"``. Actions are clipped to the active stage's bounds; ``info["clipped"]`` says whether.
-The action space is the envelope of both stages' bounds, so one space serves both.
+The action space is the envelope of both stages' bounds, so one space serves both. Importing this
+module registers it with Gymnasium as ``RodForesight/Insertion-v0`` (``gymnasium.make`` passes keyword
+arguments to the constructor).
 
 Reward: ``-(r / r_tol + φ / φ_tol + e_d / d_tol) / budget`` per step with the stage's tolerances (e_d the
 depth error about d* in stage 1, the depth shortfall below 15 mm in stage 2), +1 on success and -1 on a
@@ -40,6 +42,7 @@ from .geometry import Geometry
 from .registry import get_registry
 from .task import ActionBounds, TaskSpec
 
+ENV_ID = "RodForesight/Insertion-v0"
 MAX_DEPTH_MM = 5000.0
 N_LABELS = 5
 DEFAULT_CASES = "in_distribution.json"
@@ -79,7 +82,7 @@ class InsertionEnv(gym.Env):
     history starts fresh).
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}  # one frame per 50 ms control
 
     def __init__(
         self,
@@ -93,7 +96,11 @@ class InsertionEnv(gym.Env):
         stage: int = 1,
         cases: list[InsertionCase] | None = None,
         registry: Any = None,
+        render_mode: str | None = None,
     ) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r} is not allowed; allowed: None, 'rgb_array'")
+        self.render_mode = render_mode
         if stage not in (1, 2):
             raise ValueError(f"stage={stage!r} is not allowed; allowed: 1, 2")
         if not isinstance(resolution, int) or not 8 <= resolution <= 1024:
@@ -245,6 +252,17 @@ class InsertionEnv(gym.Env):
         info = self._info(sinfo, clipped, applied, success=success, failure=failure)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
+    def render(self):
+        """``rgb_array``: the current side and wrist label images in colour, side by side ``[H, 2W, 3]``."""
+        if self.render_mode != "rgb_array" or self.observation is None:
+            return None
+        colours = getattr(self.renderer, "label_colours", None)
+        if colours is None:
+            colours = np.linspace(0, 255, N_LABELS).astype(np.uint8)[:, None].repeat(3, axis=1)
+        colours = np.asarray(colours, dtype=np.uint8)
+        o = self.observation
+        return np.concatenate([colours[o.side.labels], colours[o.wrist.labels]], axis=1)
+
     def _info(
         self,
         sinfo: StepInfo,
@@ -274,3 +292,7 @@ class InsertionEnv(gym.Env):
             "case": self.case.id,
             "time_s": float(self.geometry.time_s),
         }
+
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="rodforesight.core.env:InsertionEnv")

@@ -23,6 +23,21 @@ def test_passes_the_gymnasium_env_checker():
     check_env(env, skip_render_check=True)
 
 
+def test_registered_with_gymnasium_and_rgb_array_render_passes_the_checker():
+    import gymnasium
+
+    from rodforesight.core.env import ENV_ID
+
+    env = gymnasium.make(ENV_ID, segmenter="oracle", resolution=32, render_mode="rgb_array").unwrapped
+    assert isinstance(env, InsertionEnv)
+    check_env(env)
+    env.reset(seed=0, options={"case": FAR})
+    img = env.render()
+    assert img.shape == (32, 64, 3) and img.dtype == np.uint8
+    with pytest.raises(ValueError, match="render_mode"):
+        InsertionEnv(render_mode="human")
+
+
 def test_observation_and_info(oracle_env):
     obs, info = oracle_env.reset(seed=0, options={"case": FAR})
     assert oracle_env.observation_space.contains(obs)
