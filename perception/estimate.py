@@ -30,6 +30,7 @@ from rodforesight.core.geometry import frame_from_tangent, g_from_tip
 from rodforesight.core.task import TaskSpec
 
 from .observation import Observation, View
+from .options import build_options
 from .scene import HOLDER, HOLE, ROD
 
 
@@ -259,7 +260,7 @@ class GeometryEstimator:
 
     def __init__(self, task: TaskSpec | None = None, **options) -> None:
         self.task = task or TaskSpec()
-        self.config = EstimatorConfig(**options)
+        self.config = build_options(EstimatorConfig, "estimator 'geometry'", options)
 
     def _face_square_centre(self, holder: np.ndarray, p0: np.ndarray, n: np.ndarray, F: np.ndarray):
         """In-plane centre of the holder's entry face from its extreme points, if the whole face is seen."""

@@ -19,6 +19,7 @@ import numpy as np
 from scipy import ndimage
 
 from .observation import Frames, Observation, View
+from .options import build_options
 
 N_CLASSES = 5
 _NEIGHBOURS = np.array([(0, 1), (1, 0), (0, -1), (-1, 0)])
@@ -105,7 +106,7 @@ class NoisySegmenter:
     name = "noisy"
 
     def __init__(self, **options) -> None:
-        self.config = NoisyConfig(**options)
+        self.config = build_options(NoisyConfig, "segmenter 'noisy'", options)
         self.reset(self.config.seed)
 
     def reset(self, seed: int | None = None) -> None:

@@ -148,3 +148,8 @@ def test_same_seed_same_stream(frames):
 def test_config_errors_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         NoisyConfig(**{field: value})
+
+
+def test_unknown_option_lists_the_allowed_ones():
+    with pytest.raises(ValueError, match="'jitter' is unknown; allowed: boundary_flip_prob"):
+        get_registry().create("perception", "noisy", jitter=0.1)
