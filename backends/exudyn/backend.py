@@ -94,6 +94,16 @@ class ExudynState:
                            self.gripper_rotation.copy(), dict(self.meta))
 
 
+def _short_reason(exc: Exception) -> str:
+    """One line for StepInfo.reason out of Exudyn's multi-line error text."""
+    text = str(exc)
+    for line in text.splitlines():
+        if "penetration" in line:
+            return "exudyn: " + line.split("RuntimeError:")[-1].strip()
+    first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+    return f"exudyn: {type(exc).__name__}: {first}"
+
+
 def _rxyz(R: np.ndarray) -> np.ndarray:
     import exudyn.rigidBodyUtilities as rbu
 
@@ -178,6 +188,7 @@ class _Model:
         self.radius = rod.radius_mm * 1e-3
         self.mu = task.contact.mu_dynamic
         self.max_pen = np.zeros(1)
+        self.abort_penetration = 10 * opts.max_penetration_mm * 1e-3
         self.contact_objs = [
             mbs.AddObject(ObjectConnectorCartesianSpringDamper(
                 markerNumbers=[m0, mk], stiffness=[0.0] * 3, damping=[0.0] * 3,
@@ -214,6 +225,8 @@ class _Model:
         f, gap = self.contact_force(np.asarray(displacement), np.asarray(velocity))
         if -gap > self.max_pen[0]:
             self.max_pen[0] = -gap
+            if -gap > self.abort_penetration:  # hopeless: stop the solver instead of shrinking steps
+                raise RuntimeError(f"penetration {-gap * 1e3:.3g} mm: the motion cannot be resolved")
         return list(-f)  # the connector applies -f to its second marker (the rod point)
 
     def _settings(self):
@@ -230,9 +243,9 @@ class _Model:
         ti.newton.maxIterations = 12
         ti.adaptiveStep = True
         ti.minimumStepSize = self.opts.step_size * 1e-3
-        sim.linearSolverType = exu.LinearSolverType.EigenSparse
-        sim.displayStatistics = False
-        sim.displayComputationTime = False
+        sim.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+        sim.show.statistics = False
+        sim.show.computationTime = False
         return sim
 
     # -- state -------------------------------------------------------------------------------------
@@ -345,12 +358,15 @@ class ExudynBackend(RodBackend):
         sim.timeIntegration.endTime = state.time + dt
         sim.timeIntegration.numberOfSteps = steps
         t0 = time.perf_counter()
+        exu.config.printToConsole = False
         try:
             ok = bool(m.mbs.SolveDynamic(sim, solverType=exu.DynamicSolverType.GeneralizedAlpha,
                                          showHints=False, showCausingItems=False))
             reason = None if ok else "exudyn: Newton did not converge (step size reduced to its minimum)"
         except Exception as exc:  # Exudyn raises SolverError on nonconvergence
-            ok, reason = False, f"exudyn: {type(exc).__name__}: {exc}"
+            ok, reason = False, _short_reason(exc)
+        finally:
+            exu.config.printToConsole = True
         q, v = m.read()
         if ok and not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             ok, reason = False, "exudyn: non-finite coordinates"

@@ -66,7 +66,7 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
     sim.staticSolver.newton.absoluteTolerance = 1e-8
     sim.staticSolver.verboseMode = 0
     sim.solution.file.write = False
-    sim.linearSolverType = exu.LinearSolverType.EigenDense  # small system; sparse stalled here
+    sim.linearSolver.solverType = exu.LinearSolverType.EigenDense  # small system; sparse stalled here
     try:
         ok = bool(mbs.SolveStatic(sim, showHints=False, showCausingItems=False))
     except Exception:  # SolverError on nonconvergence
