@@ -48,6 +48,25 @@ def run(args) -> int:
     wanted = args.trajectories
     limit = args.max_attempts or int(1.5 * wanted) + 5
     t0 = time.perf_counter()
+    try:
+        _collect(store, cfg, wanted, limit, held, attempted, attempts_path)
+        summary = {
+            "trajectories": store.n_trajectories, "wanted": wanted, "attempts": len(attempted),
+            "failed_attempts": sum(not r["success"] for r in attempted.values()),
+            "samples": len(store), "paper_samples": PAPER_SAMPLES, "counts": store.counts(),
+            "val_cells": list(held), "content_hash": store.content_hash(),
+            "wall_s_this_run": round(time.perf_counter() - t0, 1),
+        }
+        store.set_meta("summary", summary)
+    finally:
+        store.close()
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps(summary, indent=1))
+    return 0 if summary["trajectories"] >= wanted else 1
+
+
+def _collect(store, cfg, wanted: int, limit: int, held, attempted: dict, attempts_path: Path) -> None:
+    """Submit attempts in index order until enough trajectories are committed or the limit is reached."""
     with make_executor(cfg.executor) as ex, attempts_path.open("a") as log:
         while store.n_trajectories < wanted:
             missing = wanted - store.n_trajectories
@@ -65,15 +84,3 @@ def run(args) -> int:
                 log.write(json.dumps(res) + "\n")
                 log.flush()
                 attempted[res["index"]] = res
-    counts = store.counts()
-    summary = {
-        "trajectories": store.n_trajectories, "wanted": wanted, "attempts": len(attempted),
-        "failed_attempts": sum(not r["success"] for r in attempted.values()),
-        "samples": len(store), "paper_samples": PAPER_SAMPLES, "counts": counts,
-        "val_cells": list(held), "content_hash": store.content_hash(),
-        "wall_s_this_run": round(time.perf_counter() - t0, 1),
-    }
-    store.set_meta("summary", summary)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    print(json.dumps(summary, indent=1))
-    return 0 if store.n_trajectories >= wanted else 1
