@@ -30,9 +30,7 @@ ROD, HOLE, HOLDER = 1, 2, 3
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the subcommand."""
-    p = sub.add_parser(
-        "perception-check", help="estimator accuracy vs ground truth (initial, hand-off, inserted)"
-    )
+    p = sub.add_parser("perception-check", help="estimator accuracy vs ground truth (initial, hand-off, inserted)")
     add_config_args(p)
     add_case_args(p)
     p.add_argument("--resolutions", type=int, nargs="+", default=[64, 128], help="image sizes (64 128)")
@@ -47,9 +45,7 @@ def handoff_sample(rng: np.random.Generator) -> np.ndarray:
     """A straight-rod g uniformly inside the hand-off tolerances (radial 1.5 mm, depth ±1.5, tilt 3°)."""
     r, a = 1.5 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
     t, b = 3.0 * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
-    return np.array(
-        [r * np.cos(a), r * np.sin(a), -10.0 + rng.uniform(-1.5, 1.5), t * np.cos(b), t * np.sin(b)]
-    )
+    return np.array([r * np.cos(a), r * np.sin(a), -10.0 + rng.uniform(-1.5, 1.5), t * np.cos(b), t * np.sin(b)])
 
 
 def insertion_sample(rng: np.random.Generator) -> np.ndarray:
@@ -91,10 +87,12 @@ def run(args: argparse.Namespace) -> int:
         "frames_noisy": args.frames,
         "results": [],
         "visibility": {},
+        "render_ms": {},
     }
     t0 = time.perf_counter()
     for res in args.resolutions:
         renderers = {}
+        render_s = []
         for seg_name in args.segmenters:
             seg = reg.create(
                 "perception", seg_name, **(cfg.segmenter.options if seg_name == cfg.segmenter.type else {})
@@ -111,7 +109,9 @@ def run(args: argparse.Namespace) -> int:
                         )
                     renderer, estimator = renderers[key]
                     geometry = straight_geometry(task, case, g)
+                    t_render = time.perf_counter()
                     frames = renderer.render(geometry, case.hole_offset_mm)
+                    render_s.append(time.perf_counter() - t_render)
                     seg.reset(case.seed)
                     for _ in range(args.frames if seg_name != "oracle" else 1):
                         obs = seg.segment(frames)
@@ -141,6 +141,11 @@ def run(args: argparse.Namespace) -> int:
                         k: dict(zip(("tip_in_view", "rod", "hole", "holder"), map(int, v), strict=True))
                         for k, v in vis.items()
                     }
+        # the first render of a process may include loading the compiled kernel
+        report["render_ms"][str(res)] = {
+            "median": 1e3 * float(np.median(render_s[1:] or render_s)),
+            "p95": 1e3 * float(np.percentile(render_s[1:] or render_s, 95)),
+        }
     report["wall_s"] = time.perf_counter() - t0
     if args.out:
         out = Path(args.out)
@@ -158,9 +163,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
-    print(
-        f"estimator error vs ground truth over {len(cases)} cases (median / p95; invalid estimates excluded)"
-    )
+    print(f"estimator error vs ground truth over {len(cases)} cases (median / p95; invalid estimates excluded)")
     print(
         f"{'res':>4} {'segmenter':<9} {'region':<8} {'n':>3} {'inv':>3}  {'radial mm':>13}  {'depth mm':>13}"
         f"  {'tilt deg':>13}"
@@ -175,6 +178,10 @@ def run(args: argparse.Namespace) -> int:
     print(
         "in view (cases, oracle): "
         + "; ".join(f"{k} side {v['side']} wrist {v['wrist']}" for k, v in report["visibility"].items())
+    )
+    print(
+        "render both views (ms, median / p95): "
+        + "; ".join(f"{k} px {v['median']:.2f} / {v['p95']:.2f}" for k, v in report["render_ms"].items())
     )
     print(f"({report['wall_s']:.1f} s)")
     return 0
