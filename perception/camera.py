@@ -14,14 +14,16 @@ configuration of the committed case sets and through the insertion; ``perception
 
 * **side** — fixed in the world at ``SIDE_POSITION`` = (310, -330, 190) mm, looking at
   ``SIDE_TARGET`` = (0, -38, 0) mm with world +z up in the image: an oblique front-right-above view, so the
-  hole opening (facing -y) is seen at about 49° from its axis and is not hidden by a rod in front of it.
-  Horizontal and vertical field of view ``SIDE_FOV_DEG`` = 36°, square pixels, principal point at the
-  image centre: fx = fy = (W / 2) / tan(18°) (197.0 px at 64 × 64, 393.9 px at 128 × 128).
+  hole opening (facing -y) is seen at about 48° from its axis (491 mm away) and is not hidden by a rod in
+  front of it. Horizontal and vertical field of view ``SIDE_FOV_DEG`` = 25°, square pixels, principal
+  point at the image centre: fx = fy = (W / 2) / tan(12.5°) (144.3 px at 64 × 64, 288.7 px at 128 × 128;
+  about 3.4 mm per pixel at the hole at 64 px).
 * **wrist** — rigidly mounted on the gripper at ``WRIST_OFFSET_MM`` = (0, 5, 28) mm in the gripper frame
   (gripper frame: origin at the grasp-band centre, body +y along the held rod toward the tip, body +z the
   side of the palm), looking at the gripper-frame point ``WRIST_TARGET_MM`` = (0, 95, 0) mm along the rod
-  toward the tip and hole, body +z up in the image. Field of view ``WRIST_FOV_DEG`` = 70°:
-  fx = fy = (W / 2) / tan(35°) (45.7 px at 64 × 64, 91.4 px at 128 × 128).
+  toward the tip and hole, body +z up in the image. Field of view ``WRIST_FOV_DEG`` = 62°:
+  fx = fy = (W / 2) / tan(31°) (53.3 px at 64 × 64, 106.5 px at 128 × 128). It sees the rod, the tip and
+  the holder face; the gripper itself is behind it.
 """
 
 from __future__ import annotations

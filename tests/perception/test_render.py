@@ -27,7 +27,12 @@ def test_known_point_lands_on_hand_computed_pixel():
     np.testing.assert_allclose(cam.back_project(np.array([27]), np.array([42]), np.array([100.0]))[0], p)
 
 
-def test_intrinsics_from_fov():
+def test_intrinsics_from_fov_and_the_documented_calibration():
+    assert side_camera(64).intrinsics.fx == pytest.approx(144.3, abs=0.05)
+    assert side_camera(128).intrinsics.fx == pytest.approx(288.7, abs=0.05)
+    assert wrist_camera(np.zeros(3), np.eye(3), 64).intrinsics.fx == pytest.approx(53.3, abs=0.05)
+    assert wrist_camera(np.zeros(3), np.eye(3), 128).intrinsics.fx == pytest.approx(106.5, abs=0.05)
+    assert np.linalg.norm(side_camera(64).position) == pytest.approx(491.0, abs=0.1)
     k = Intrinsics.from_fov(64, 64, 90.0)
     assert k.fx == pytest.approx(32.0) and k.cx == 32.0
     with pytest.raises(ValueError, match="fov_deg"):
