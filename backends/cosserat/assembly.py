@@ -51,6 +51,17 @@ class History:
         )
 
 
+def _project_psd(H: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Symmetric 3×3 matrices [..., 3, 3] with negative eigenvalues set to zero (only where ``mask``)."""
+    if not np.any(mask):
+        return H
+    out = H.copy()
+    Hm = 0.5 * (H[mask] + np.swapaxes(H[mask], -1, -2))
+    w, V = np.linalg.eigh(Hm)
+    out[mask] = np.einsum("...ij,...j,...kj->...ik", V, np.maximum(w, 0.0), V)
+    return out
+
+
 class RodModel:
     """Discretisation and parameters of one rod (material, diameter, mesh, holder)."""
 
@@ -105,6 +116,10 @@ class RodModel:
         self.sample_u, self.sample_valid = u, valid
         self.S = int(valid.sum()) + self.E  # node samples, then one entry-edge point per element
         self.dofs = 6 * self.n
+        # IPC-style projected Newton: each contact point's 3×3 Hessian is clamped to its PSD part, so a
+        # rod pressed on the convex entry edge (negative tangential stiffness −F/(r + g)) cannot make the
+        # Newton matrix indefinite; exact when False (used by the consistency tests)
+        self.project_contact_hessian = True
         pq = np.arange(12)
         self._band_rows = BW + pq[:, None] - pq[None, :]
 
@@ -151,18 +166,19 @@ class RodModel:
         L = np.broadcast_to(ell[None, :, None], (b, E, 24))
         xi, psi, C, dr = element_strain(xa, xb, Ra, Rb, L)
         Bp = strain_matrix(Ra, psi, C, dr, L)
-        sig = stress[:, :, None, :] + np.einsum(
-            "beij,bekj->beki", D, xi - self.xi0[None, :, None] - strain[:, :, None]
-        )
+        sig = stress[:, :, None, :] + np.einsum("beij,bekj->beki", D, xi - self.xi0[None, :, None] - strain[:, :, None])
         f = np.einsum("bekji,bekj->beki", Bp, sig) * ell[None, :, None, None]  # [b, E, 24, 12]
         K = (f[:, :, :12] - f[:, :, 12:]) / (2.0 * h[np.arange(12) % 6])[None, None, :, None]
         return np.swapaxes(K, -1, -2)  # K[p, q] = ∂f_p/∂q_q
 
     # ------------------------------------------------------------------ full residual
-    def evaluate(self, x, R, hist: History, loads: Loads, dt: float | None, tangent: bool = True):
+    def evaluate(
+        self, x, R, hist: History, loads: Loads, dt: float | None, tangent: bool = True, fixed_columns: bool = False
+    ):
         """Residual [b, dofs], band matrix [2·BW+1, b·dofs] (or None) and diagnostics of one iterate.
 
-        ``dt`` None means statics (no inertia, no damping). Prescribed nodes get identity rows.
+        ``dt`` None means statics (no inertia, no damping). Prescribed nodes get identity rows; their
+        columns are zeroed too unless ``fixed_columns`` (needed when Newton moves them to a target).
         """
         b = x.shape[0]
         strain, stress, D, eps_new, B = self.element_state(x, R, hist.eps_p)
@@ -202,9 +218,7 @@ class RodModel:
             Is = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R)
             F[:, :, 3:] += np.einsum("bnij,bnj->bni", Is, (w_new - hist.w) / dt + self.damping * w_new)
             th = w_new * dt
-            energy += np.einsum(
-                "bni,bnij,bnj->b", th, Is, 0.5 * (1 / dt**2 + self.damping / dt) * th - hist.w / dt
-            )
+            energy += np.einsum("bni,bnij,bnj->b", th, Is, 0.5 * (1 / dt**2 + self.damping / dt) * th - hist.w / dt)
         # contact
         diag_info = {
             "min_gap": np.full(b, np.inf),
@@ -251,6 +265,7 @@ class RodModel:
             free_sample = self._sample_free(loads.fixed)
             gm = np.where(free_sample, g, np.inf)
             diag_info["min_gap"] = gm.min(-1)
+            diag_info["g_free"] = gm
             diag_info["feasible"] = np.all(gm > 0, -1)
             energy = energy + np.where(free_sample, ec, 0.0).sum(-1)
             active = (g < self.ghat) & free_sample
@@ -269,6 +284,8 @@ class RodModel:
             F[:, 1:, :3] -= ue[..., None] * fe_c
             if tangent:
                 hc = np.where(np.isfinite(hc), hc, 0.0)
+                if self.project_contact_hessian:
+                    hc = _project_psd(hc, np.abs(hc).max((-1, -2)) > 0)
                 hs = self._scatter_samples(hc[:, :Sg])
                 uu = self.sample_u[None, :, :, None, None]
                 Kc = np.zeros((b, self.E, 12, 12))
@@ -287,9 +304,7 @@ class RodModel:
                 d1e = np.where(free_sample[:, Sg:], d1[:, Sg:], 0.0)
                 inner = (ue > 0) & (ue < 1) & (kap > 1e-12 * np.einsum("bei,bei->be", t, t)) & (d1e != 0)
                 if np.any(inner):
-                    c = np.concatenate(
-                        [(1 - ue[..., None]) * Ht - ne, ue[..., None] * Ht + ne], -1
-                    )  # [b, E, 6]
+                    c = np.concatenate([(1 - ue[..., None]) * Ht - ne, ue[..., None] * Ht + ne], -1)  # [b, E, 6]
                     coef = np.where(inner, -d1e / np.where(inner, kap, 1.0), 0.0)
                     corr = coef[..., None, None] * np.einsum("bei,bej->beij", c, c)
                     idx = np.r_[0:3, 6:9]
@@ -311,11 +326,9 @@ class RodModel:
             )
         else:
             Is_diag = None
-        fe_mask = np.concatenate(
-            [np.repeat(fixed[:, :-1, None], 6, -1), np.repeat(fixed[:, 1:, None], 6, -1)], -1
-        )
+        fe_mask = np.concatenate([np.repeat(fixed[:, :-1, None], 6, -1), np.repeat(fixed[:, 1:, None], 6, -1)], -1)
         keep = ~fe_mask
-        Ke = Ke * keep[..., :, None] * keep[..., None, :]
+        Ke = Ke * keep[..., :, None] if fixed_columns else Ke * keep[..., :, None] * keep[..., None, :]
         ab = np.zeros((2 * BW + 1, b * self.dofs))
         base = (np.arange(b) * self.dofs)[:, None] + 6 * np.arange(self.E)[None, :]  # [b, E]
         cols = base[:, :, None] + np.arange(12)[None, None, :]  # [b, E, 12]
@@ -332,9 +345,9 @@ class RodModel:
             ii = np.arange(3)
             r_idx = BW + ii[:, None] - ii[None, :]
             c_idx = nb[:, :, None, None] + ii[None, None, None, :]
-            ab[
-                np.broadcast_to(r_idx, Is_diag.shape).ravel(), np.broadcast_to(c_idx, Is_diag.shape).ravel()
-            ] += Is_diag.ravel()
+            ab[np.broadcast_to(r_idx, Is_diag.shape).ravel(), np.broadcast_to(c_idx, Is_diag.shape).ravel()] += (
+                Is_diag.ravel()
+            )
         dg = np.where(np.repeat(fixed, 6, -1), 0.0, dg)
         ab[BW] += dg.ravel()
         ab[BW] += np.repeat(fixed, 6, -1).ravel().astype(float)

@@ -139,9 +139,7 @@ class CosseratBackend(RodBackend):
         s0, s1 = self.task.grasp.band(case.grasp, self.task.rod)
         band = np.nonzero((model.s * 1e3 >= s0 - 1e-6) & (model.s * 1e3 <= s1 + 1e-6))[0]
         if len(band) < 2:
-            raise ValueError(
-                f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements"
-            )
+            raise ValueError(f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements")
         c = pose.point(self.task.grasp.centre(case.grasp, self.task.rod)) * 1e-3
         off = (x[band] - c) @ Rn
         frames = np.tile(np.eye(3), (len(band), 1, 1))
@@ -170,9 +168,7 @@ class CosseratBackend(RodBackend):
     def _check_action(self, action) -> str | None:
         a = np.asarray(action, dtype=float)
         if a.shape != (6,):
-            raise ValueError(
-                f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}"
-            )
+            raise ValueError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
         if not np.all(np.isfinite(a)):
             return f"action has non-finite components {a.tolist()}"
         o = self.options
@@ -190,9 +186,7 @@ class CosseratBackend(RodBackend):
             math.ceil(np.linalg.norm(a[3:]) / 3.0),
         )
 
-    def step(
-        self, state: CosseratState, action: np.ndarray, dt: float = 0.05
-    ) -> tuple[CosseratState, StepInfo]:
+    def step(self, state: CosseratState, action: np.ndarray, dt: float = 0.05) -> tuple[CosseratState, StepInfo]:
         """One control interval with adaptive substep halving; ``state`` is never modified."""
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
@@ -238,9 +232,7 @@ class CosseratBackend(RodBackend):
         """
         actions = np.asarray(actions, dtype=float)
         if actions.ndim != 2 or actions.shape[1] != 6 or len(states) != len(actions):
-            raise ValueError(
-                f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}"
-            )
+            raise ValueError(f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}")
         results: list = [None] * len(states)
         groups: dict = {}
         for i, (s, a) in enumerate(zip(states, actions, strict=True)):
@@ -306,48 +298,31 @@ class CosseratBackend(RodBackend):
         _Rgs, Rge = Rs @ Rg0, Re @ Rg0
         inc = Re @ np.swapaxes(Rs, -1, -2)  # incremental gripper rotation over the substep
         fixed = np.zeros((b, model.n), bool)
-        xb, Rb = hist.x.copy(), hist.R.copy()
         for i, s in enumerate(states):
             fixed[i, s.band_nodes] = True
-        # predictors: (a) the last substep's motion continued, (b) the rod following the gripper rigidly,
-        # (c) only the band moved; the feasible one with the smallest residual starts Newton
+        # start: the rod following the gripper rigidly (exact in free motion); a rod in contact, or one
+        # that the rigid motion would push into the holder, starts from its committed state instead and
+        # Newton carries the band to the gripper (its first iteration is the consistent predictor)
         xr = ce[:, None] + np.einsum("bij,bnj->bni", inc, hist.x - cs[:, None])
         Rr = inc[:, None] @ hist.R
-        xv = hist.x + hist.v * h
-        Rv = expm(hist.w * h) @ hist.R
         for i, s in enumerate(states):
-            xband = ce[i] + s.band_offset @ Rge[i].T
-            Rband = Rge[i] @ s.band_frames
-            for X, Rm in ((xr, Rr), (xb, Rb), (xv, Rv)):
-                X[i, s.band_nodes] = xband
-                Rm[i, s.band_nodes] = Rband
+            xr[i, s.band_nodes] = ce[i] + s.band_offset @ Rge[i].T
+            Rr[i, s.band_nodes] = Rge[i] @ s.band_frames
         loads = Loads(fixed)
-        cand_x = np.concatenate([xv, xr, xb])
-        cand_R = np.concatenate([Rv, Rr, Rb])
-        hist3 = History(
-            *(
-                np.concatenate([getattr(hist, f)] * 3)
-                for f in ("x", "R", "v", "w", "eps_p", "stretch", "normal_lag", "slipping")
-            )
+        _, _, inf_r = model.evaluate(xr, Rr, hist, loads, h, tangent=False)
+        contact = np.any(hist.normal_lag > 0, -1) if model.hole is not None else np.zeros(b, bool)
+        rigid = inf_r["feasible"] & ~contact
+        x0 = np.where(rigid[:, None, None], xr, hist.x)
+        R0 = np.where(rigid[:, None, None, None], Rr, hist.R)
+        out = newton(
+            model, x0, R0, hist, loads, h, self.options.max_newton, self.options.force_tol_n, x_target=xr, R_target=Rr
         )
-        res3, _, inf3 = model.evaluate(
-            cand_x, cand_R, hist3, Loads(np.concatenate([fixed] * 3)), h, tangent=False
-        )
-        score = np.where(inf3["feasible"] & np.all(np.isfinite(res3), -1), np.abs(res3).max(-1), np.inf)
-        score = score.reshape(3, b)
-        pick = np.argmin(score, 0)
-        pick = np.where(np.isfinite(score[pick, np.arange(b)]), pick, 2)
-        sel = pick * b + np.arange(b)
-        x0, R0 = cand_x[sel], cand_R[sel]
-        out = newton(model, x0, R0, hist, loads, h, self.options.max_newton, self.options.force_tol_n)
         res = []
         for i, s in enumerate(states):
             if not out.converged[i]:
                 reason = out.reason[i]
                 if reason and "initial configuration penetrates" in reason:
-                    reason = (
-                        "the gripper drives the rod into the holder (grasp band or its element penetrates)"
-                    )
+                    reason = "the gripper drives the rod into the holder (grasp band or its element penetrates)"
                 res.append((None, reason, int(out.iterations[i])))
                 continue
             x, R = out.x[i], out.R[i]

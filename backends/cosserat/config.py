@@ -65,7 +65,5 @@ class CosseratOptions:
         known = {f.name for f in fields(cls)}
         unknown = set(options) - known
         if unknown:
-            raise ValueError(
-                f"unknown cosserat option(s) {sorted(unknown)}; allowed: {', '.join(sorted(known))}"
-            )
+            raise ValueError(f"unknown cosserat option(s) {sorted(unknown)}; allowed: {', '.join(sorted(known))}")
         return cls(**options)

@@ -87,9 +87,7 @@ def surface_gap(p: np.ndarray, h: HoleGeometry):
         g[m] = dq
         n[m] = nq
         I = np.eye(3)
-        H[m] = (I - np.einsum("...i,...j->...ij", nq, nq) - (R / rs[m])[:, None, None] * pp[m]) / dq[
-            :, None, None
-        ]
+        H[m] = (I - np.einsum("...i,...j->...ij", nq, nq) - (R / rs[m])[:, None, None] * pp[m]) / dq[:, None, None]
     # holder face
     m = ~inside_r & front & in_block
     if np.any(m):
@@ -188,9 +186,7 @@ def contact_forces(
         f_st = -k_t * delta
         f_sl = -(mu * normal_lag)[..., None] * dh
         h_st = k_t * P
-        h_sl = (mu * normal_lag / np.maximum(dn, 1e-30))[..., None, None] * (
-            P - np.einsum("...i,...j->...ij", dh, dh)
-        )
+        h_sl = (mu * normal_lag / np.maximum(dn, 1e-30))[..., None, None] * (P - np.einsum("...i,...j->...ij", dh, dh))
         e_fr = np.where(stick, 0.5 * k_t * dn**2, mu * normal_lag * dn - 0.5 * (mu * normal_lag) ** 2 / k_t)
         energy = energy + np.where(fr, e_fr, 0.0)
         ff = np.where(stick[..., None], f_st, f_sl)

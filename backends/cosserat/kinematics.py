@@ -72,9 +72,7 @@ def jac_left_inv(v: np.ndarray) -> np.ndarray:
     th = np.sqrt(np.einsum("...i,...i->...", v, v))
     small = th < 1e-3
     t = np.where(small, 1.0, th)
-    d = np.where(
-        small, 1.0 / 12.0 + th * th / 720.0, 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
-    )
+    d = np.where(small, 1.0 / 12.0 + th * th / 720.0, 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
     K = skew(v)
     return np.eye(3) - 0.5 * K + d[..., None, None] * (K @ K)
 

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.linalg import solve_banded
 
 from .assembly import BW, History, Loads, RodModel
-from .kinematics import expm
+from .kinematics import expm, logm
 
 
 @dataclass
@@ -46,6 +46,13 @@ def _take(loads: Loads, idx) -> Loads:
     )
 
 
+def _band_error(x, R, fixed, xt, Rt) -> np.ndarray:
+    """Largest distance (m) / rotation (rad) of the prescribed nodes from their targets, per member."""
+    dx = np.where(fixed, np.linalg.norm(x - xt, axis=-1), 0.0).max(-1)
+    dr = np.where(fixed, np.linalg.norm(logm(Rt @ np.swapaxes(R, -1, -2)), axis=-1), 0.0).max(-1)
+    return np.maximum(dx, dr * 1e-3)
+
+
 def newton(
     model: RodModel,
     x: np.ndarray,
@@ -56,8 +63,16 @@ def newton(
     max_iter: int = 25,
     tol: float = 1e-7,
     min_alpha: float = 1.0 / 256,
+    x_target: np.ndarray | None = None,
+    R_target: np.ndarray | None = None,
 ) -> NewtonResult:
-    """Solve residual(x, R) = 0 for every member, starting from (x, R) (which must be feasible)."""
+    """Solve residual(x, R) = 0 for every member, starting from (x, R) (which must be feasible).
+
+    With ``x_target``/``R_target`` the prescribed nodes start away from their targets and Newton moves
+    them there as part of its increments (the first iteration from an equilibrium is then the
+    consistent tangent predictor); until they arrive, the line search takes the largest feasible
+    step, so a prescribed motion never drags the rod through the holder.
+    """
     b = x.shape[0]
     x, R = x.copy(), R.copy()
     ell = float(np.mean(model.ell))
@@ -77,17 +92,26 @@ def newton(
     last_info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in info.items()}
     norm = np.abs(_scaled(res, ell)).max(-1)
     tol = tol + 1e-10 * info["force_scale"]  # round-off floor of large internal forces
-    conv |= (norm <= tol) & ~failed
+    moving = x_target is not None
+    fixed = loads.fixed
+    band_pending = _band_error(x, R, fixed, x_target, R_target) > 1e-13 if moving else np.zeros(b, bool)
+    conv |= (norm <= tol) & ~failed & ~band_pending
     for _it in range(max_iter):
         act = np.nonzero(~conv & ~failed)[0]
         if len(act) == 0:
             break
         la = _take(loads, act)
         ha = hist.take(act)
-        ra, ab, inf_a = model.evaluate(x[act], R[act], ha, la, dt, tangent=True)
+        ra, ab, inf_a = model.evaluate(x[act], R[act], ha, la, dt, tangent=True, fixed_columns=moving)
         e0 = inf_a["energy"]
+        rhs = -ra.reshape(len(act), model.n, 6)
+        if moving:
+            fa = fixed[act]
+            rhs[..., :3] = np.where(fa[..., None], x_target[act] - x[act], rhs[..., :3])
+            rot = logm(R_target[act] @ np.swapaxes(R[act], -1, -2))
+            rhs[..., 3:] = np.where(fa[..., None], rot, rhs[..., 3:])
         try:
-            dq = -solve_banded((BW, BW), ab, ra.ravel(), check_finite=True)
+            dq = solve_banded((BW, BW), ab, rhs.ravel(), check_finite=True)
         except (np.linalg.LinAlgError, ValueError) as exc:
             for i in act:
                 failed[i] = True
@@ -108,10 +132,16 @@ def newton(
             rt, _, it_info = model.evaluate(xt, Rt, hist.take(idx), _take(loads, idx), dt, tangent=False)
             nt = np.abs(_scaled(rt, ell)).max(-1)
             ok_f = it_info["feasible"] & np.all(np.isfinite(rt), -1)
+            if "g_free" in it_info:  # fraction to the boundary: no gap may shrink below 10 % in one step
+                g0 = inf_a["g_free"][sub]
+                ok_f &= np.all((it_info["g_free"] >= 0.1 * g0) | (g0 > 10 * model.ghat), -1)
             et = it_info["energy"]
             armijo = (slope[sub] < 0) & (et <= e0[sub] + 1e-4 * alpha[sub] * slope[sub])
-            accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | armijo)
+            accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | (armijo & (nt <= 10.0 * n0[sub])))
+            accept |= ok_f & band_pending[idx]  # prescribed motion still under way: the largest feasible step
             for j, k in enumerate(sub):
+                if not ok_f[j]:
+                    best.pop(k, None)  # larger steps lie beyond an infeasible point: never fall back to them
                 if accept[j] or (ok_f[j] and (k not in best or nt[j] < best[k][0])):
                     best[k] = (
                         nt[j],
@@ -130,6 +160,11 @@ def newton(
                 reason[i] = f"line search found no feasible point (iteration {iters[i]})"
                 continue
             nt, a, xt, Rt, inf = best[k]
+            if moving and band_pending[i] and a == 1.0:
+                xt, Rt = xt.copy(), Rt.copy()
+                xt[fixed[i]] = x_target[i][fixed[i]]
+                Rt[fixed[i]] = R_target[i][fixed[i]]
+                band_pending[i] = False
             if DEBUG:
                 print(f"it {iters[i]} member {i}: |r| {n0[k]:.3e} -> {nt:.3e} alpha {a:.4f}")
             x[i], R[i] = xt, Rt
@@ -139,9 +174,11 @@ def newton(
                     last_info[kk][i] = vv
             step = np.abs(dq[k]).max(0)
             small = a * max(step[:3].max() / model.length, step[3:].max()) < 1e-13
-            if nt <= tol[i] or (small and nt <= 1e3 * tol[i]):
+            if not band_pending[i] and (nt <= tol[i] or (small and nt <= 1e3 * tol[i])):
                 conv[i] = True
     for i in range(b):
+        if band_pending[i] and reason[i] is None:
+            reason[i] = "the prescribed grasp motion could not be reached without penetrating the holder"
         if not conv[i] and reason[i] is None:
             reason[i] = f"Newton did not converge in {max_iter} iterations (residual {norm[i]:.3g} N)"
     return NewtonResult(x, R, conv, iters, reason, last_info)

@@ -19,9 +19,7 @@ def cantilever_nodes(length_m: float, clamp_m: float, elements: int) -> np.ndarr
         return np.linspace(0.0, length_m, elements + 1)
     n_c = max(1, int(round(elements * clamp_m / length_m)))
     n_c = min(n_c, elements - 1)
-    return np.concatenate(
-        [np.linspace(0.0, clamp_m, n_c + 1), np.linspace(clamp_m, length_m, elements - n_c + 1)[1:]]
-    )
+    return np.concatenate([np.linspace(0.0, clamp_m, n_c + 1), np.linspace(clamp_m, length_m, elements - n_c + 1)[1:]])
 
 
 def cantilever_model(problem: StaticsProblem, options: CosseratOptions) -> RodModel:
@@ -77,18 +75,14 @@ def solve_statics(
     x, R = hist.x.copy(), hist.R.copy()
     for k in range(1, problem.load_steps + 1):
         lam = np.array([k / problem.load_steps])
-        loads = Loads(
-            fixed, np.asarray([problem.tip_force_n], float), np.asarray([problem.tip_moment_nm], float), lam
-        )
+        loads = Loads(fixed, np.asarray([problem.tip_force_n], float), np.asarray([problem.tip_moment_nm], float), lam)
         out = newton(model, x, R, hist, loads, None, max_iter=options.max_newton * 2, tol=options.force_tol_n)
         total += int(out.iterations[0])
         if not out.converged[0]:
             converged, reason = False, f"load step {k}/{problem.load_steps}: {out.reason[0]}"
             break
         x, R = out.x, out.R
-        hist = History(
-            x.copy(), R.copy(), hist.v, hist.w, out.info["eps_p"].copy(), hist.stretch, hist.normal_lag
-        )
+        hist = History(x.copy(), R.copy(), hist.v, hist.w, out.info["eps_p"].copy(), hist.stretch, hist.normal_lag)
     tip = hist.x[0, -1] * 1e3
     rot = np.degrees(logm(hist.R[0, -1]))
     res = StaticsResult(

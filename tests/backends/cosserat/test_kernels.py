@@ -70,12 +70,8 @@ def test_gap_gradient_and_hessian_match_finite_differences(p):
     g, n, H = surface_gap(p, h)
     e = 1e-8
     I = np.eye(3)
-    nfd = np.array(
-        [(surface_gap(p + e * I[i], h)[0] - surface_gap(p - e * I[i], h)[0]) / (2 * e) for i in range(3)]
-    )
-    Hfd = np.array(
-        [(surface_gap(p + e * I[i], h)[1] - surface_gap(p - e * I[i], h)[1]) / (2 * e) for i in range(3)]
-    )
+    nfd = np.array([(surface_gap(p + e * I[i], h)[0] - surface_gap(p - e * I[i], h)[0]) / (2 * e) for i in range(3)])
+    Hfd = np.array([(surface_gap(p + e * I[i], h)[1] - surface_gap(p - e * I[i], h)[1]) / (2 * e) for i in range(3)])
     assert np.abs(n - nfd).max() < 1e-6
     assert np.abs(H - Hfd).max() < 1e-2 * max(1.0, np.abs(H).max())
 
@@ -98,12 +94,8 @@ def test_barrier_derivatives_and_limits():
     g = np.array([3e-5])
     e = 1e-10
     _, d1, d2 = barrier(g, k, gh)
-    assert d1[0] == pytest.approx(
-        (barrier(g + e, k, gh)[0] - barrier(g - e, k, gh)[0])[0] / (2 * e), rel=1e-5
-    )
-    assert d2[0] == pytest.approx(
-        (barrier(g + e, k, gh)[1] - barrier(g - e, k, gh)[1])[0] / (2 * e), rel=1e-5
-    )
+    assert d1[0] == pytest.approx((barrier(g + e, k, gh)[0] - barrier(g - e, k, gh)[0])[0] / (2 * e), rel=1e-5)
+    assert d2[0] == pytest.approx((barrier(g + e, k, gh)[1] - barrier(g - e, k, gh)[1])[0] / (2 * e), rel=1e-5)
     assert barrier(np.array([gh * 1.01]), k, gh)[1][0] == 0.0
     assert np.isinf(barrier(np.array([0.0]), k, gh)[0][0])
 
@@ -124,12 +116,8 @@ def _fd_matrix(model, x, R, hist, loads, dt, e=1e-9):
         d = np.zeros(n)
         d[j] = e
         d = d.reshape(nn, 6)
-        rp = model.evaluate(x + d[None, :, :3], expm(d[None, :, 3:]) @ R, hist, loads, dt, tangent=False)[0][
-            0
-        ]
-        rm = model.evaluate(x - d[None, :, :3], expm(-d[None, :, 3:]) @ R, hist, loads, dt, tangent=False)[0][
-            0
-        ]
+        rp = model.evaluate(x + d[None, :, :3], expm(d[None, :, 3:]) @ R, hist, loads, dt, tangent=False)[0][0]
+        rm = model.evaluate(x - d[None, :, :3], expm(-d[None, :, 3:]) @ R, hist, loads, dt, tangent=False)[0][0]
         Afd[:, j] = (rp - rm) / (2 * e)
     fr = np.repeat(loads.fixed[0], 6)
     Afd[fr] = 0
@@ -143,6 +131,7 @@ def test_newton_matrix_is_the_derivative_of_the_residual_with_contact_and_inerti
     m = get_material("aisi304")
     s = np.linspace(0.0, 15e-3, 5)
     model = RodModel(m, 15e-3, 2e-3, s, HoleGeometry(2.5e-3, 20e-3, 20e-3, 2e-3), plastic=False)
+    model.project_contact_hessian = False  # the exact tangent; the default projects contact Hessians to PSD
     rng = np.random.default_rng(3)
     x = np.zeros((1, 5, 3))
     if where == "bore":

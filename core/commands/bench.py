@@ -1,0 +1,133 @@
+"""``rodforesight bench physics``: time one 50 ms control, free and in hole contact, on any backend.
+
+Works through the RodBackend interface alone (reset / step / step_batch), so every registered backend
+is measured the same way. Each figure is the median of ``--repeats`` timed runs of the same committed
+transition (states are values, so the same transition can be replayed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from ..cases import InsertionCase
+from ..registry import get_registry
+
+FREE_CASE = InsertionCase("bench-free", "aisi304", 4.0, 1, (0.0, 0.0, 0.0), (0.0, 0.0, -40.0, 0.0, 0.0))
+FREE_ACTION = np.array([0.2, 0.25, 0.1, 0.3, 0.2, 0.1])
+# tilted 4° and pushed into the hole until it leans on the entry edge and the bore
+CONTACT_CASE = InsertionCase("bench-contact", "aisi304", 4.0, 2, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 4.0, 0.0))
+PUSH = np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0])
+CONTACT_SETUP_STEPS = 40
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``bench`` with its ``physics`` action."""
+    p = sub.add_parser("bench", help="benchmarks")
+    s = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    b = s.add_parser("physics", help="wall time per 50 ms control, free and with contact; batch vs sequential")
+    b.add_argument("--backends", default="cosserat", help="comma-separated registered backend names")
+    b.add_argument("--repeats", type=int, default=7, help="timed repeats per figure (median reported)")
+    b.add_argument("--batch", type=int, default=8, help="batch size for batch vs sequential")
+    b.add_argument("--json", action="store_true", help="print the same figures as JSON")
+    b.set_defaults(func=run)
+
+
+def _time(fn, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def bench_backend(name: str, repeats: int = 7, batch: int = 8) -> dict[str, Any]:
+    """All figures for one backend; raises only for construction errors."""
+    be = get_registry().create("backends", name)
+    out: dict[str, Any] = {"backend": name}
+    # free motion: warm up (JIT, caches), then replay the same transition
+    s = be.reset(FREE_CASE)
+    for _ in range(3):
+        s, _ = be.step(s, FREE_ACTION)
+    info_free = be.step(s, FREE_ACTION)[1]
+    out["free_ms"] = 1e3 * _time(lambda: be.step(s, FREE_ACTION), repeats)
+    out["free_newton_per_step"] = info_free.newton_iterations / max(info_free.substeps, 1)
+    out["free_converged"] = bool(info_free.converged)
+    # contact: drive into the hole (not timed)
+    c = be.reset(CONTACT_CASE)
+    for k in range(CONTACT_SETUP_STEPS):
+        c2, inf = be.step(c, PUSH)
+        if not inf.converged:
+            out["contact_setup_failed"] = f"step {k}: {inf.reason}"
+            break
+        c = c2
+    info_c = be.step(c, PUSH)[1]
+    out["contact_ms"] = 1e3 * _time(lambda: be.step(c, PUSH), repeats)
+    out["contact_newton_per_step"] = info_c.newton_iterations / max(info_c.substeps, 1)
+    out["contact_substeps"] = info_c.substeps
+    out["contact_points"] = int(info_c.contact_count)
+    out["contact_force_n"] = float(np.linalg.norm(info_c.contact_force_n))
+    out["contact_converged"] = bool(info_c.converged)
+    out["controls_per_s_free"] = 1e3 / out["free_ms"]
+    out["controls_per_s_contact"] = 1e3 / out["contact_ms"]
+    out["real_time_factor_contact"] = 50.0 / out["contact_ms"]
+    # batch of matched branches from the committed contact state vs the same 8 one by one
+    rng = np.random.default_rng(0)
+    acts = np.clip(PUSH + rng.uniform(-1, 1, (batch, 6)) * [0.1, 0.05, 0.1, 0.3, 0.3, 0.3], -1, 1)
+    states = [c.copy() for _ in range(batch)]
+    be.step_batch(states, acts)  # warm-up
+    t_seq = _time(lambda: [be.step(st, a) for st, a in zip(states, acts, strict=True)], repeats)
+    t_bat = _time(lambda: be.step_batch(states, acts), repeats)
+    out["batch"] = batch
+    out["sequential_ms"] = 1e3 * t_seq
+    out["batch_ms"] = 1e3 * t_bat
+    out["batch_speedup"] = t_seq / t_bat
+    res = be.step_batch(states, acts)
+    out["batch_converged"] = int(sum(i.converged for _, i in res))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Measure each backend; a backend that cannot run gets an error row."""
+    if args.repeats < 1 or args.batch < 1:
+        raise ValueError(f"--repeats={args.repeats} and --batch={args.batch} must be >= 1")
+    rows = []
+    for name in [n.strip() for n in args.backends.split(",") if n.strip()]:
+        try:
+            rows.append(bench_backend(name, args.repeats, args.batch))
+        except Exception as exc:  # noqa: BLE001 - one broken backend must not hide the others' figures
+            rows.append({"backend": name, "error": f"{type(exc).__name__}: {exc}"})
+    if args.json:
+        print(json.dumps({"repeats": args.repeats, "results": rows}, indent=1))
+        return 0 if all("error" not in r for r in rows) else 1
+    print(f"median of {args.repeats} runs; one control = 50 ms of simulated time")
+    cols = [
+        ("free_ms", "free ms"),
+        ("contact_ms", "contact ms"),
+        ("controls_per_s_contact", "ctrl/s contact"),
+        ("real_time_factor_contact", "× real time"),
+        ("free_newton_per_step", "Newton free"),
+        ("contact_newton_per_step", "Newton contact"),
+        ("sequential_ms", f"{args.batch} seq ms"),
+        ("batch_ms", f"batch {args.batch} ms"),
+        ("batch_speedup", "batch speed-up"),
+    ]
+    print(f"{'backend':<10}" + "".join(f"{h:>16}" for _, h in cols))
+    for r in rows:
+        if "error" in r:
+            print(f"{r['backend']:<10}  error: {r['error']}")
+            continue
+        print(f"{r['backend']:<10}" + "".join(f"{r[k]:>16.3g}" for k, _ in cols))
+        if "contact_setup_failed" in r:
+            print(f"{'':<10}  note: contact setup stopped early: {r['contact_setup_failed']}")
+        print(
+            f"{'':<10}  contact points {r['contact_points']}, contact force {r['contact_force_n']:.3g} N, "
+            f"batch converged {r['batch_converged']}/{r['batch']}"
+        )
+    return 0 if all("error" not in r for r in rows) else 1
