@@ -137,6 +137,19 @@ class InsertionEnv(gym.Env):
         self.observation: Any = None
         self.stage = stage
 
+    @classmethod
+    def from_config(cls, config: Any, **kwargs: Any) -> InsertionEnv:
+        """An env with the run config's task, backend and segmenter (``kwargs`` override, e.g. ``stage``)."""
+        args = {
+            "task": config.task,
+            "backend": config.backend.type,
+            "backend_options": dict(config.backend.options),
+            "segmenter": config.segmenter.type,
+            "segmenter_options": dict(config.segmenter.options),
+        }
+        args.update(kwargs)
+        return cls(**args)
+
     # --- stage rules
     @property
     def stage_spec(self):

@@ -59,10 +59,9 @@ def run(args: argparse.Namespace) -> int:
     if case.diameter_mm != task.rod.diameter_mm:
         task = task.with_diameter(case.diameter_mm)
     seg = args.segmenter or cfg.segmenter.type
-    env = InsertionEnv(
-        task,
-        backend=cfg.backend.type,
-        backend_options=cfg.backend.options,
+    env = InsertionEnv.from_config(
+        cfg,
+        task=task,
         segmenter=seg,
         segmenter_options=cfg.segmenter.options if seg == cfg.segmenter.type else None,
         resolution=args.resolution,

@@ -126,6 +126,15 @@ def test_stage2_can_start_from_a_committed_state(oracle_env):
     assert oracle_env.state is not state  # a copy: the hand-off state stays reusable
 
 
+def test_from_config_uses_the_run_config():
+    from rodforesight.core.config import load_config
+
+    cfg = load_config(overrides=["segmenter.type=oracle"])
+    env = InsertionEnv.from_config(cfg, resolution=16, stage=2)
+    assert env.names == {"backend": "cosserat", "segmenter": "oracle", "renderer": "raycast"}
+    assert env.default_stage == 2 and env.observation_space["side"].shape == (16, 16)
+
+
 def test_reset_is_deterministic_and_validates_options():
     env = InsertionEnv(resolution=32)
     a, ia = env.reset(seed=5)
