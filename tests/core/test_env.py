@@ -163,3 +163,18 @@ def test_wrist_camera_follows_the_gripper(oracle_env):
     # and the pose the env reports is the straight pose of the case at reset
     pose = straight_pose(FAR.initial_g, oracle_env.task.rod.length_mm)
     assert np.allclose(oracle_env.backend.geometry(oracle_env.backend.reset(FAR)).tip, pose.tip_mm, atol=1e-6)
+
+
+def test_a_nonconverged_transition_ends_the_episode_as_a_failure():
+    from rodforesight.core.backend import StepInfo
+
+    env = InsertionEnv(segmenter="oracle", resolution=16)
+    env.reset(seed=0, options={"case": FAR})
+    before = env.state
+    # the backend contract: a physical failure returns the input state and converged=False
+    env.backend.step = lambda state, action, dt: (state, StepInfo(converged=False, reason="line search failed"))
+    _, reward, term, trunc, info = env.step(np.ones(6) * 0.1)
+    assert term and not trunc and info["failure"] == "nonconvergence" and not info["converged"]
+    assert info["reason"] == "line search failed" and reward < -0.5
+    assert env.state is before
+    np.testing.assert_allclose(info["g"], FAR.initial_g, atol=1e-6)
