@@ -65,13 +65,3 @@ class Observation:
     def wrist_depth(self) -> np.ndarray:
         """Wrist-view depth (mm)."""
         return self.wrist.depth
-
-    def as_arrays(self) -> dict[str, np.ndarray]:
-        """The Gymnasium observation dict: labels, depth and validity."""
-        return {
-            "side": self.side.labels,
-            "wrist": self.wrist.labels,
-            "side_depth": self.side.depth,
-            "wrist_depth": self.wrist.depth,
-            "valid": np.int64(1 if self.valid else 0),
-        }
