@@ -13,6 +13,7 @@ import numpy as np
 
 from ...core.materials import Material
 from .contact import HoleGeometry, contact_forces, edge_closest, edge_gap, surface_gap
+from .kernels import contact, elements
 from .kinematics import element_strain, expm, logm, strain_matrix
 from .section import SectionLaw
 
@@ -120,6 +121,7 @@ class RodModel:
         # rod pressed on the convex entry edge (negative tangential stiffness −F/(r + g)) cannot make the
         # Newton matrix indefinite; exact when False (used by the consistency tests)
         self.project_contact_hessian = True
+        self.use_numba = True  # compiled element kernel (kernels.py); False: the numpy reference
         pq = np.arange(12)
         self._band_rows = BW + pq[:, None] - pq[None, :]
 
@@ -181,15 +183,39 @@ class RodModel:
         columns are zeroed too unless ``fixed_columns`` (needed when Newton moves them to a target).
         """
         b = x.shape[0]
-        strain, stress, D, eps_new, B = self.element_state(x, R, hist.eps_p)
-        fe = np.einsum("beji,bej->bei", B, stress) * self.ell[None, :, None]  # [b, E, 12]
+        Ke_num = None
+        if self.use_numba:
+            sec, mt = self.section, self.material
+            fe, Ke_num, strain, stress, eps_new, e_el, scale = elements(
+                np.ascontiguousarray(x),
+                np.ascontiguousarray(R),
+                self.ell,
+                self.xi0,
+                np.ascontiguousarray(hist.eps_p),
+                sec.fibres.x,
+                sec.fibres.z,
+                sec.fibres.w,
+                mt.young,
+                mt.hardening_modulus,
+                mt.yield_stress,
+                sec.GA,
+                sec.GJ,
+                sec.plastic,
+                tangent,
+                1e-6 * self.length,
+                1e-6,
+            )
+        else:
+            strain, stress, D, eps_new, B = self.element_state(x, R, hist.eps_p)
+            fe = np.einsum("beji,bej->bei", B, stress) * self.ell[None, :, None]  # [b, E, 12]
+            scale = np.abs(fe[..., :3]).max((1, 2)) + np.abs(fe[..., 3:]).max((1, 2)) / np.mean(self.ell)
+            e_el = (self.section.energy(strain, hist.eps_p, eps_new) * self.ell).sum(-1)
         F = np.zeros((b, self.n, 6))
-        scale = np.abs(fe[..., :3]).max((1, 2)) + np.abs(fe[..., 3:]).max((1, 2)) / np.mean(self.ell)
         F[:, :-1] += fe[:, :, :6]
         F[:, 1:] += fe[:, :, 6:]
         lf = loads.load_factor if loads.load_factor is not None else np.ones(b)
         # incremental potential (merit of the line search)
-        energy = (self.section.energy(strain, hist.eps_p, eps_new) * self.ell).sum(-1)
+        energy = e_el.copy()
         energy -= lf * np.einsum("n,bni,i->b", self.mass, x, self.gravity)
         if loads.tip_force is not None:
             energy -= lf * np.einsum("bi,bi->b", loads.tip_force, x[:, -1])
@@ -228,7 +254,48 @@ class RodModel:
             "force_scale": scale,
         }
         Kc = None
-        if self.hole is not None:
+        if self.hole is not None and self.use_numba and self.sample_u.shape[1] == 2:
+            h = self.hole
+            nl = hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag)
+            slip = hist.slipping if hist.slipping is not None else np.zeros(hist.normal_lag.shape, bool)
+            Fn, Kc_n, ec, gfree, fn, sliding, nrm, p, anchors, fsum, gmin, feas, count = contact(
+                np.ascontiguousarray(x),
+                np.ascontiguousarray(hist.x),
+                np.ascontiguousarray(hist.stretch),
+                np.ascontiguousarray(nl),
+                np.ascontiguousarray(slip),
+                np.ascontiguousarray(loads.fixed),
+                h.hole_radius,
+                h.depth,
+                h.half_width,
+                h.rod_radius,
+                self.contact_k,
+                self.ghat,
+                self.friction_k,
+                self.mu_s,
+                self.mu_d,
+                self.friction,
+                self.project_contact_hessian,
+                tangent,
+            )
+            energy = energy + ec
+            F[:, :, :3] -= Fn
+            diag_info.update(
+                min_gap=gmin,
+                g_free=gfree,
+                feasible=feas,
+                contact_count=count,
+                contact_force=fsum,
+                g=gfree,
+                fn=fn,
+                sliding=sliding,
+                normal=nrm,
+                points=p,
+                anchors=anchors,
+            )
+            if tangent:
+                Kc = Kc_n
+        elif self.hole is not None:
             Sg = self.S - self.E
             pg = self.sample_points(x)
             ue = edge_closest(x[:, :-1], x[:, 1:], self.hole)  # [b, E]
@@ -317,7 +384,7 @@ class RodModel:
         res = F.reshape(b, -1)
         if not tangent:
             return res, None, diag_info
-        Ke = self.element_tangent(x, R, strain, stress, D)
+        Ke = Ke_num if Ke_num is not None else self.element_tangent(x, R, strain, stress, D)
         if Kc is not None:
             Ke = Ke + Kc
         if dt is not None:

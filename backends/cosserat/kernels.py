@@ -1,0 +1,537 @@
+"""Compiled (numba) element kernel: Eq. (1) strain, its variation, fibre section law and element tangent.
+
+The same mathematics as :mod:`.kinematics` and :mod:`.section` (which stay as the readable numpy
+reference and are tested against this kernel), written as scalar loops so that one call handles a
+whole batch of rods without numpy's per-operation overhead. ``cache=True`` keeps the compiled code
+between processes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _mm(A, B):
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+@njit(cache=True)
+def _mtm(A, B):  # Aᵀ B
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
+    return C
+
+
+@njit(cache=True)
+def _skew(v):
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2] = -v[2], v[1]
+    K[1, 0], K[1, 2] = v[2], -v[0]
+    K[2, 0], K[2, 1] = -v[1], v[0]
+    return K
+
+
+@njit(cache=True)
+def _coeffs(th):
+    t2 = th * th
+    if th < 1e-4:
+        return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    s, c = np.sin(th), np.cos(th)
+    return s / th, (1.0 - c) / t2, (th - s) / (t2 * th)
+
+
+@njit(cache=True)
+def expm3(v):
+    """Rodrigues' formula for one rotation vector."""
+    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    a, b, _ = _coeffs(th)
+    K = _skew(v)
+    K2 = _mm(K, K)
+    R = a * K + b * K2
+    for i in range(3):
+        R[i, i] += 1.0
+    return R
+
+
+@njit(cache=True)
+def logm3(R):
+    """Rotation vector of one rotation matrix (angle below π)."""
+    cos = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5
+    cos = min(1.0, max(-1.0, cos))
+    th = np.arccos(cos)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-4:
+        f = 0.5 + th * th / 12.0
+    elif th > np.pi - 1e-3:
+        # axis from the symmetric part (w is ill-conditioned near π)
+        B = (R + np.eye(3)) * 0.5
+        k = 0
+        for i in range(1, 3):
+            if B[i, i] > B[k, k]:
+                k = i
+        ax = B[:, k] / np.sqrt(B[0, k] ** 2 + B[1, k] ** 2 + B[2, k] ** 2)
+        sg = 1.0 if ax[0] * w[0] + ax[1] * w[1] + ax[2] * w[2] >= 0 else -1.0
+        return ax * th * sg
+    else:
+        f = th / (2.0 * np.sin(th))
+    return f * w
+
+
+@njit(cache=True)
+def _jr(v):
+    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    _, b, c = _coeffs(th)
+    K = _skew(v)
+    J = -b * K + c * _mm(K, K)
+    for i in range(3):
+        J[i, i] += 1.0
+    return J
+
+
+@njit(cache=True)
+def _jlinv(v):
+    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if th < 1e-3:
+        d = 1.0 / 12.0 + th * th / 720.0
+    else:
+        d = 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
+    K = _skew(v)
+    J = -0.5 * K + d * _mm(K, K)
+    for i in range(3):
+        J[i, i] += 1.0
+    return J
+
+
+@njit(cache=True)
+def strain_and_B(xa, xb, Ra, Rb, ell, want_B):
+    """ξ (not minus ξ₀) and B = ∂ξ/∂q [6, 12] of one element (spatial rotation increments)."""
+    Q = _mtm(Ra, Rb)
+    psi = logm3(Q)
+    C = _mm(Ra, expm3(0.5 * psi))
+    dr = xb - xa
+    xi = np.empty(6)
+    for i in range(3):
+        xi[i] = (C[0, i] * dr[0] + C[1, i] * dr[1] + C[2, i] * dr[2]) / ell
+        xi[3 + i] = psi[i] / ell
+    B = np.zeros((6, 12))
+    Hc = np.zeros((3, 3))
+    if not want_B:
+        return xi, B, C, Hc
+    Jinv = np.empty((3, 3))
+    JL = _jlinv(psi)
+    for i in range(3):
+        for j in range(3):
+            Jinv[i, j] = JL[i, 0] * Ra[j, 0] + JL[i, 1] * Ra[j, 1] + JL[i, 2] * Ra[j, 2]  # J_l⁻¹ Raᵀ
+    Hc = 0.5 * _mm(_mm(C, _jr(0.5 * psi)), Jinv)
+    Sdr = _mtm(C, _skew(dr))
+    IH = -Hc
+    for i in range(3):
+        IH[i, i] += 1.0
+    A1 = _mm(Sdr, IH)
+    A2 = _mm(Sdr, Hc)
+    for i in range(3):
+        for j in range(3):
+            B[i, j] = -C[j, i] / ell
+            B[i, 6 + j] = C[j, i] / ell
+            B[i, 3 + j] = A1[i, j] / ell
+            B[i, 9 + j] = A2[i, j] / ell
+            B[3 + i, 3 + j] = -Jinv[i, j] / ell
+            B[3 + i, 9 + j] = Jinv[i, j] / ell
+    return xi, B, C, Hc
+
+
+@njit(cache=True)
+def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic):
+    """Stress resultants [6], tangent [6, 6], updated fibre plastic strains and energy density."""
+    nf = fx.shape[0]
+    sig = np.zeros(6)
+    D = np.zeros((6, 6))
+    ep_new = np.empty(nf)
+    Et_ = E * H / (E + H)
+    energy = 0.5 * GA * (strain[0] ** 2 + strain[2] ** 2) + 0.5 * GJ * strain[4] ** 2
+    sig[0] = GA * strain[0]
+    sig[2] = GA * strain[2]
+    sig[4] = GJ * strain[4]
+    D[0, 0] = GA
+    D[2, 2] = GA
+    D[4, 4] = GJ
+    idx = (1, 3, 5)
+    for f in range(nf):
+        b0, b1, b2 = 1.0, -fz[f], fx[f]
+        eps = strain[1] + strain[5] * fx[f] - strain[3] * fz[f]
+        s_tr = E * (eps - eps_p[f])
+        et = E
+        dep = 0.0
+        if plastic:
+            xi = s_tr - H * eps_p[f]
+            over = abs(xi) - sy
+            if over > 0:
+                dep = over / (E + H) * (1.0 if xi > 0 else -1.0)
+                et = Et_
+        s = s_tr - E * dep
+        ep = eps_p[f] + dep
+        ep_new[f] = ep
+        w = fw[f]
+        energy += w * (0.5 * E * (eps - ep) ** 2)
+        if plastic:
+            energy += w * (0.5 * H * ep * ep + sy * abs(dep))
+        sig[1] += w * s * b0
+        sig[3] += w * s * b1
+        sig[5] += w * s * b2
+        bb = (b0, b1, b2)
+        for i in range(3):
+            for j in range(3):
+                D[idx[i], idx[j]] += w * et * bb[i] * bb[j]
+    return sig, D, ep_new, energy
+
+
+@njit(cache=True)
+def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_K, h_t, h_r):
+    """Forces [b, E, 12], tangents [b, E, 12, 12] (if ``want_K``), strains, stresses, plastic strains
+    and the stored + dissipated energy [b] of every element of a batch of rods.
+
+    K = ℓ Bᵀ D B (D the consistent section tangent) + the geometric part ∂(ℓ Bᵀ)/∂q σ, analytic in
+    the translation columns and by forward differences of the exact B in the rotation columns.
+    """
+    nb, n = x.shape[0], x.shape[1]
+    ne = n - 1
+    nf = fx.shape[0]
+    fe = np.zeros((nb, ne, 12))
+    Ke = np.zeros((nb, ne, 12, 12)) if want_K else np.zeros((1, 1, 12, 12))
+    strain_out = np.zeros((nb, ne, 6))
+    stress_out = np.zeros((nb, ne, 6))
+    ep_out = np.zeros((nb, ne, nf))
+    energy = np.zeros(nb)
+    scale = np.zeros(nb)
+    for ib in range(nb):
+        ft, fr = 0.0, 0.0
+        for e in range(ne):
+            L = ell[e]
+            xi, B, C, Hc = strain_and_B(x[ib, e], x[ib, e + 1], R[ib, e], R[ib, e + 1], L, True)
+            st = xi - xi0[e]
+            sig, D, ep, en = section(st, eps_p[ib, e], fx, fz, fw, E, H, sy, GA, GJ, plastic)
+            strain_out[ib, e] = st
+            stress_out[ib, e] = sig
+            ep_out[ib, e] = ep
+            energy[ib] += en * L
+            for p in range(12):
+                acc = 0.0
+                for k in range(6):
+                    acc += B[k, p] * sig[k]
+                fe[ib, e, p] = acc * L
+                if p % 6 < 3:
+                    ft = max(ft, abs(fe[ib, e, p]))
+                else:
+                    fr = max(fr, abs(fe[ib, e, p]))
+            if want_K:
+                # material part ℓ Bᵀ D B
+                DB = np.zeros((6, 12))
+                for i in range(6):
+                    for q in range(12):
+                        acc = 0.0
+                        for k in range(6):
+                            acc += D[i, k] * B[k, q]
+                        DB[i, q] = acc
+                for p in range(12):
+                    for q in range(12):
+                        acc = 0.0
+                        for k in range(6):
+                            acc += B[k, p] * DB[k, q]
+                        Ke[ib, e, p, q] = acc * L
+                # geometric part, translation columns (analytic): f_θa = (I − Hc)ᵀ (n × dr), f_θb = Hcᵀ (n × dr)
+                # with n = C σ_Γ, so ∂/∂x_b = [(I − Hc)ᵀ; Hcᵀ] [n]× and ∂/∂x_a is its negative
+                nvec = np.zeros(3)
+                for i in range(3):
+                    nvec[i] = C[i, 0] * sig[0] + C[i, 1] * sig[1] + C[i, 2] * sig[2]
+                Nx = _skew(nvec)
+                Ga = _mtm(-Hc, Nx) + Nx  # (I − Hc)ᵀ [n]×
+                Gb = _mtm(Hc, Nx)
+                for i in range(3):
+                    for j in range(3):
+                        Ke[ib, e, 3 + i, 6 + j] += Ga[i, j]
+                        Ke[ib, e, 3 + i, j] -= Ga[i, j]
+                        Ke[ib, e, 9 + i, 6 + j] += Gb[i, j]
+                        Ke[ib, e, 9 + i, j] -= Gb[i, j]
+                # geometric part, rotation columns: forward differences of Bᵀσ at fixed σ (exact B)
+                for q in (3, 4, 5, 9, 10, 11):
+                    Ra = R[ib, e]
+                    Rb = R[ib, e + 1]
+                    dv = np.zeros(3)
+                    dv[q % 3] = h_r
+                    if q < 6:
+                        Ra = _mm(expm3(dv), Ra)
+                    else:
+                        Rb = _mm(expm3(dv), Rb)
+                    xi2, B2, _, _ = strain_and_B(x[ib, e], x[ib, e + 1], Ra, Rb, L, True)
+                    for p in range(12):
+                        acc = 0.0
+                        for k in range(6):
+                            acc += (B2[k, p] - B[k, p]) * sig[k]
+                        Ke[ib, e, p, q] += acc * L / h_r
+        scale[ib] = ft + fr / (ell.sum() / ne)
+    return fe, Ke, strain_out, stress_out, ep_out, energy, scale
+
+
+# ---------------------------------------------------------------------------------------------- contact
+@njit(cache=True)
+def _outer(a, b):
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = a[i] * b[j]
+    return M
+
+
+@njit(cache=True)
+def _radial(p):
+    rho = np.sqrt(p[0] * p[0] + p[2] * p[2])
+    if rho < 1e-12:
+        er = np.array([1.0, 0.0, 0.0])
+    else:
+        er = np.array([p[0] / rho, 0.0, p[2] / rho])
+    ephi = np.array([-er[2], 0.0, er[0]])
+    return rho, er, ephi
+
+
+@njit(cache=True)
+def _edge_gap(p, Rh, r):
+    rho, er, ephi = _radial(p)
+    q = p - Rh * er
+    dq = max(np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2), 1e-12)
+    nq = q / dq
+    H = -_outer(nq, nq) - (Rh / max(rho, 1e-9)) * _outer(ephi, ephi)
+    for i in range(3):
+        H[i, i] += 1.0
+    return dq - r, nq, H / dq
+
+
+@njit(cache=True)
+def _surface_gap(p, Rh, depth, hw, r):
+    """Same regions as contact.surface_gap, for one point."""
+    rho, er, ephi = _radial(p)
+    y = p[1]
+    n = np.zeros(3)
+    H = np.zeros((3, 3))
+    inside_r = rho < Rh
+    front = y < 0
+    in_block = abs(p[0]) <= hw and abs(p[2]) <= hw
+    if inside_r and not front:
+        gb, gd = Rh - rho, depth - y
+        if gb <= gd:
+            n = -er
+            H = -_outer(ephi, ephi) / max(rho, 1e-9)
+            return gb - r, n, H
+        n[1] = -1.0
+        return gd - r, n, H
+    if inside_r and front:
+        return _edge_gap(p, Rh, r)
+    if in_block and front:
+        n[1] = -1.0
+        return -y - r, n, H
+    if in_block:
+        n[1] = -1.0
+        return -min(rho - Rh, y) - 1e-9 - r, n, H
+    return np.inf, n, H
+
+
+@njit(cache=True)
+def _edge_closest(xa, xb, Rh):
+    dy = xb[1] - xa[1]
+    u = -xa[1] / dy if abs(dy) > 1e-15 else -xa[1] / 1e-15
+    u = min(1.0, max(0.0, u))
+    qa0, qa1 = xa[0], xa[2]
+    d0, d1 = xb[0] - xa[0], xb[2] - xa[2]
+    dq2 = d0 * d0 + d1 * d1
+    for _ in range(6):
+        q0, q1 = qa0 + u * d0, qa1 + u * d1
+        rho = max(np.sqrt(q0 * q0 + q1 * q1), 1e-12)
+        r1 = (q0 * d0 + q1 * d1) / rho
+        r2 = (dq2 - r1 * r1) / rho
+        y = xa[1] + u * dy
+        f1 = (rho - Rh) * r1 + y * dy
+        f2 = r1 * r1 + (rho - Rh) * r2 + dy * dy
+        step = f1 / f2 if f2 > 1e-18 else 0.0
+        u = min(1.0, max(0.0, u - step))
+    return u
+
+
+@njit(cache=True)
+def _barrier(g, k, ghat):
+    if g <= 0:
+        return np.inf, 0.0, 0.0
+    if g >= ghat:
+        return 0.0, 0.0, 0.0
+    d = g - ghat
+    lg = np.log(g / ghat)
+    return -k * d * d * lg, -k * (2.0 * d * lg + d * d / g), -k * (2.0 * lg + 4.0 * d / g - d * d / (g * g))
+
+
+@njit(cache=True)
+def _psd(H):
+    S = 0.5 * (H + H.T)
+    w, V = np.linalg.eigh(S)
+    out = np.zeros((3, 3))
+    for k in range(3):
+        if w[k] > 0:
+            for i in range(3):
+                for j in range(3):
+                    out[i, j] += w[k] * V[i, k] * V[j, k]
+    return out
+
+
+@njit(cache=True)
+def _point(p, pn, stretch, nl, slipping, g, n, Hg, k, ghat, kt, mus, mud, friction, project):
+    """Force, Hessian, energy, normal force, sliding flag, barrier slope and anchor of one contact point."""
+    e, d1, d2 = _barrier(g, k, ghat)
+    f = -d1 * n
+    H = d2 * _outer(n, n) + d1 * Hg
+    anchor = pn - stretch
+    sliding = False
+    if friction and nl > 0:
+        P = -_outer(n, n)
+        for i in range(3):
+            P[i, i] += 1.0
+        dpa = p - anchor
+        delta = np.zeros(3)
+        for i in range(3):
+            delta[i] = P[i, 0] * dpa[0] + P[i, 1] * dpa[1] + P[i, 2] * dpa[2]
+        dn = np.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
+        mu = mud if slipping else mus
+        if kt * dn <= mu * nl:
+            f = f - kt * delta
+            H = H + kt * P
+            e += 0.5 * kt * dn * dn
+        else:
+            sliding = True
+            dh = delta / max(dn, 1e-30)
+            f = f - mu * nl * dh
+            H = H + (mu * nl / max(dn, 1e-30)) * (P - _outer(dh, dh))
+            e += mu * nl * dn - 0.5 * (mu * nl) ** 2 / kt
+    if project:
+        nz = False
+        for i in range(3):
+            for j in range(3):
+                if H[i, j] != 0.0:
+                    nz = True
+        if nz:
+            H = _psd(H)
+    return f, H, e, -d1, sliding, d1, anchor
+
+
+@njit(cache=True)
+def contact(
+    x, xn, stretch, normal_lag, slipping, fixed, Rh, depth, hw, r, k, ghat, kt, mus, mud, friction, project, want_K
+):
+    """Contact at the nodes (spheres) and at each chord's point closest to the entry edge, for a batch.
+
+    Returns the force on every node [b, n, 3], element Hessians [b, E, 12, 12], energy [b], and per
+    contact point (nodes first, then one per element): gap, normal force, sliding flag, normal, position,
+    anchor; plus per member the summed contact force, minimum gap, feasibility and active count.
+    """
+    nb, n = x.shape[0], x.shape[1]
+    ne = n - 1
+    S = n + ne
+    Fn = np.zeros((nb, n, 3))
+    Kc = np.zeros((nb, ne, 12, 12)) if want_K else np.zeros((1, 1, 12, 12))
+    energy = np.zeros(nb)
+    g_out = np.full((nb, S), np.inf)
+    fn_out = np.zeros((nb, S))
+    sl_out = np.zeros((nb, S), np.bool_)
+    n_out = np.zeros((nb, S, 3))
+    p_out = np.zeros((nb, S, 3))
+    a_out = np.zeros((nb, S, 3))
+    fsum = np.zeros((nb, 3))
+    gmin = np.full(nb, np.inf)
+    feas = np.ones(nb, np.bool_)
+    count = np.zeros(nb, np.int64)
+    for ib in range(nb):
+        for s in range(S):
+            if s < n:  # node sample, attached to element min(s, ne - 1)
+                e = min(s, ne - 1)
+                u = 0.0 if s < ne else 1.0
+                p = x[ib, s].copy()
+                pn = xn[ib, s].copy()
+                g, nv, Hg = _surface_gap(p, Rh, depth, hw, r)
+            else:
+                e = s - n
+                u = _edge_closest(x[ib, e], x[ib, e + 1], Rh)
+                p = (1 - u) * x[ib, e] + u * x[ib, e + 1]
+                pn = (1 - u) * xn[ib, e] + u * xn[ib, e + 1]
+                g, nv, Hg = _edge_gap(p, Rh, r)
+            free = not (fixed[ib, e] and fixed[ib, e + 1])
+            p_out[ib, s] = p
+            n_out[ib, s] = nv
+            g_out[ib, s] = g if free else np.inf
+            if not free:
+                a_out[ib, s] = pn - stretch[ib, s]
+                continue
+            if g < gmin[ib]:
+                gmin[ib] = g
+            if not (g > 0):
+                feas[ib] = False
+                energy[ib] = np.inf
+                continue
+            if g >= ghat and normal_lag[ib, s] <= 0:
+                a_out[ib, s] = pn - stretch[ib, s]
+                continue
+            f, H, en, fnv, sliding, d1, anchor = _point(
+                p,
+                pn,
+                stretch[ib, s],
+                normal_lag[ib, s],
+                slipping[ib, s],
+                g,
+                nv,
+                Hg,
+                k,
+                ghat,
+                kt,
+                mus,
+                mud,
+                friction,
+                project,
+            )
+            a_out[ib, s] = anchor
+            energy[ib] += en
+            fn_out[ib, s] = fnv
+            sl_out[ib, s] = sliding
+            if g < ghat:
+                count[ib] += 1
+            for i in range(3):
+                fsum[ib, i] += f[i]
+                Fn[ib, e, i] += (1 - u) * f[i]
+                Fn[ib, e + 1, i] += u * f[i]
+            if want_K:
+                for i in range(3):
+                    for j in range(3):
+                        Kc[ib, e, i, j] += (1 - u) * (1 - u) * H[i, j]
+                        Kc[ib, e, i, 6 + j] += (1 - u) * u * H[i, j]
+                        Kc[ib, e, 6 + i, j] += u * (1 - u) * H[i, j]
+                        Kc[ib, e, 6 + i, 6 + j] += u * u * H[i, j]
+                if s >= n and 0 < u < 1 and d1 != 0:
+                    # the closest point slides along the chord: −E'(g) c cᵀ / (tᵀ H_d t)
+                    t = x[ib, e + 1] - x[ib, e]
+                    Ht = np.zeros(3)
+                    for i in range(3):
+                        Ht[i] = Hg[i, 0] * t[0] + Hg[i, 1] * t[1] + Hg[i, 2] * t[2]
+                    kap = t[0] * Ht[0] + t[1] * Ht[1] + t[2] * Ht[2]
+                    if kap > 1e-12 * (t[0] ** 2 + t[1] ** 2 + t[2] ** 2):
+                        c = np.empty(6)
+                        for i in range(3):
+                            c[i] = (1 - u) * Ht[i] - nv[i]
+                            c[3 + i] = u * Ht[i] + nv[i]
+                        coef = -d1 / kap
+                        for i in range(6):
+                            ii = i if i < 3 else i + 3
+                            for j in range(6):
+                                jj = j if j < 3 else j + 3
+                                Kc[ib, e, ii, jj] += coef * c[i] * c[j]
+    return Fn, Kc, energy, g_out, fn_out, sl_out, n_out, p_out, a_out, fsum, gmin, feas, count
