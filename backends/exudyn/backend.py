@@ -5,7 +5,8 @@ on ``NodeRigidBodyRxyz`` nodes (Tait-Bryan angles, far from their singularity fo
 the static solver does not converge with the Lie-group rotation-vector nodes). Grasp: the band's nodes
 have all six coordinates prescribed by coordinate constraints whose offsets follow the gripper
 (linear in time between exact end poses). Time integration: generalized-alpha (implicit, Newton).
-Contact: penalty springs between the ground and rod points (nodes and element midpoints), a Python
+Contact: penalty springs between the ground and rod points (nodes, element midpoints, and one point
+per element that slides to where the element crosses the entry plane, for the entry edge), a Python
 user function of the point's position and velocity giving the normal force against the holder surface
 (face, entry edge, bore, bottom) and regularised Coulomb friction (dynamic coefficient, viscous below
 ``friction_velocity``). Why: GeneralContact was 100× slower than real time here and does not finish with
@@ -39,7 +40,7 @@ class ExudynOptions:
     step_size: float = 1e-3
     spectral_radius: float = 0.6
     newton_tolerance: float = 1e-6
-    contact_stiffness: float = 1e6  # N/m, penalty on the surface gap
+    contact_stiffness: float = 1e5  # N/m, penalty on the surface gap (1e6 chatters at the entry edge)
     contact_damping: float = 50.0  # N s/m, on the normal approach velocity while in contact
     friction_velocity: float = 1e-4  # m/s, Coulomb regularisation
     midpoints: bool = True  # contact points at element midpoints as well as nodes
@@ -195,6 +196,18 @@ class _Model:
                 springForceUserFunction=self._contact_fn))
             for mk in self.contact_markers
         ]
+        # entry-edge contact: one sliding point per element, moved before every time step to where the
+        # element crosses the entry plane y = 0 and active only there (fixed samples miss the edge:
+        # the distance to a 2 mm-radius edge grows quadratically between samples)
+        self.edge_markers, self.edge_objs = [], []
+        self.edge_on = np.zeros(n, dtype=bool)
+        for e, o in enumerate(self.elems):
+            mk = mbs.AddMarker(MarkerBodyPosition(bodyNumber=o, localPosition=[0.0, 0.0, 0.0]))
+            self.edge_markers.append(mk)
+            self.edge_objs.append(mbs.AddObject(ObjectConnectorCartesianSpringDamper(
+                markerNumbers=[m0, mk], stiffness=[0.0] * 3, damping=[0.0] * 3,
+                springForceUserFunction=self._edge_fn(e))))
+        mbs.SetPreStepUserFunction(self._pre_step)
         mbs.Assemble()
         self.n_ode2 = len(mbs.systemData.GetODE2Coordinates())
         self.sim = self._settings()
@@ -208,6 +221,30 @@ class _Model:
 
         return fn
 
+    def edge_points(self, pos: np.ndarray) -> list[tuple[int, float]]:
+        """(element, local x) where an element crosses the entry plane y = 0."""
+        out = []
+        for e in range(len(self.elems)):
+            y0, y1 = pos[e, 1], pos[e + 1, 1]
+            if (y0 < 0.0) != (y1 < 0.0):
+                xi = y0 / (y0 - y1)
+                out.append((e, (xi - 0.5) * float(self.s[e + 1] - self.s[e])))
+        return out
+
+    def update_edge_contacts(self, q: np.ndarray) -> None:
+        """Place and (de)activate the sliding entry-edge contact points for coordinates ``q``."""
+        pos = self.positions(q)
+        active = dict(self.edge_points(pos))
+        for e, mk in enumerate(self.edge_markers):
+            on = e in active
+            if on:
+                self.mbs.SetMarkerParameter(mk, "localPosition", [active[e], 0.0, 0.0])
+            self.edge_on[e] = on
+
+    def _pre_step(self, mbs, t) -> bool:
+        self.update_edge_contacts(np.asarray(mbs.systemData.GetODE2Coordinates()))
+        return True
+
     def contact_force(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float]:
         """Force on the rod point at ``p`` moving with ``v`` (SI), and its surface gap (m)."""
         d, nrm = hole_distance(p, *self.hole_dims)
@@ -220,6 +257,16 @@ class _Model:
         vt = v - vn * nrm
         speed = math.sqrt(float(np.dot(vt, vt)) + self.opts.friction_velocity**2)
         return fn * nrm - self.mu * fn * vt / speed, gap
+
+    def _edge_fn(self, e: int):
+        zero = [0.0, 0.0, 0.0]
+
+        def fn(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset):
+            if not self.edge_on[e]:
+                return zero
+            return self._contact_fn(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset)
+
+        return fn
 
     def _contact_fn(self, mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset):
         f, gap = self.contact_force(np.asarray(displacement), np.asarray(velocity))
@@ -242,7 +289,7 @@ class _Model:
         ti.newton.absoluteTolerance = self.opts.newton_tolerance
         ti.newton.maxIterations = 12
         ti.adaptiveStep = True
-        ti.minimumStepSize = self.opts.step_size * 1e-3
+        ti.minimumStepSize = self.opts.step_size / 64
         sim.linearSolver.solverType = exu.LinearSolverType.EigenSparse
         sim.show.statistics = False
         sim.show.computationTime = False
@@ -351,6 +398,7 @@ class ExudynBackend(RodBackend):
         m.drive_end = m.band_targets(c1, R1)
         m.drive_t = (state.time, dt)
         m.load(state.q, state.v)
+        m.update_edge_contacts(state.q)
         m.max_pen[0] = 0.0
         sim = m.sim
         steps = max(1, int(round(dt / self.options.step_size)))
@@ -382,6 +430,10 @@ class ExudynBackend(RodBackend):
         if self.options.midpoints:
             pts += list(0.5 * (pos[1:] + pos[:-1]))
             vels += list(0.5 * (vel[1:] + vel[:-1]))
+        for e, xl in m.edge_points(pos):
+            w = xl / float(m.s[e + 1] - m.s[e]) + 0.5
+            pts.append((1 - w) * pos[e] + w * pos[e + 1])
+            vels.append((1 - w) * vel[e] + w * vel[e + 1])
         for p, pv in zip(pts, vels, strict=True):
             f, gap = m.contact_force(p, pv)
             gmin = min(gmin, gap)

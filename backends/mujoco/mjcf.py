@@ -8,7 +8,8 @@ MuJoCo mixes the two. The grasp band's vertices are pinned to a gripper body: a 
 gravity-compensated body on a free joint whose position and velocity the backend prescribes, so the
 rod's world velocities include the gripper's and sliding friction acts. (Pinning to a mocap body moves
 the rod kinematically with zero relative velocity: no sliding friction. Connect equalities to a mocap
-body are soft for such light vertices: 20 µm band error at 1 N.) Lengths are in metres here (MuJoCo's SI world); the hole frame is the world.
+body are soft for such light vertices: 20 µm band error at 1 N.)
+Lengths are in metres here (MuJoCo's SI world); the hole frame is the world.
 """
 
 from __future__ import annotations

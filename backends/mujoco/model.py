@@ -79,7 +79,9 @@ class BuiltModel:
 
         mujoco.mj_setState(self.model, self.data, np.asarray(vec, dtype=float), self.spec)
 
-    def set_gripper(self, position_m: np.ndarray, quat: np.ndarray, lin_vel: np.ndarray, ang_vel_body: np.ndarray) -> None:
+    def set_gripper(
+        self, position_m: np.ndarray, quat: np.ndarray, lin_vel: np.ndarray, ang_vel_body: np.ndarray
+    ) -> None:
         """Prescribe the gripper's free joint: pose and velocity (angular velocity in its body frame)."""
         q, v = self.gripper_qadr, self.gripper_vadr
         self.data.qpos[q : q + 3] = position_m

@@ -1,0 +1,303 @@
+"""``rodforesight compare``: the same statics and the same insertion on several backends, side by side.
+
+For each backend: small-deflection cantilevers against F L^3 / (3 E I) of the free length, then one
+insertion per case: the same open-loop action sequence from the same initial configuration (planned
+once from the straight rod's kinematics, so no backend's physics enters it). It approaches the hole,
+leaves a small deliberate misalignment so that the rod meets the entry edge and the bore, then pushes
+in at the Stage 2 axial limit. Writes ``report.md`` (tables), ``results.json``, overlay plots of the tip
+trajectories and of the radial / tilt errors, and ``config.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..backend import CapabilityError, StaticsProblem
+from ..cases import InsertionCase
+from ..config import write_run_manifest
+from ..geometry import radial_error, rotvec_to_matrix, straight_pose, tilt_error
+from ..materials import get_material
+from ..registry import get_registry
+from ._common import add_case_args, add_config_args, cases_from_args, config_from_args
+
+STATICS_LOADS = (("aisi304", 1.0), ("al6061_t6", 0.5), ("pa66", 0.05))
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the subcommand."""
+    p = sub.add_parser("compare", help="run the same statics and insertion on several backends; write a report")
+    p.add_argument("--backends", default="cosserat,exudyn,mujoco", help="comma-separated backend names")
+    p.add_argument("--reference", help="backend the trajectories are compared to (default: the first)")
+    p.add_argument("--out", required=True, help="report folder")
+    p.add_argument("--max-steps", type=int, default=200, help="control budget of each insertion")
+    p.add_argument("--target-depth-mm", type=float, default=17.0, help="stop pushing at this depth")
+    p.add_argument("--misalign-mm", type=float, default=0.3, help="radial offset left at the hand-off")
+    p.add_argument("--misalign-deg", type=float, default=1.5, help="tilt (θx) left at the hand-off")
+    p.add_argument("--tolerance-mm", type=float, default=0.05,
+                   help="stated pre-contact agreement tolerance on the tip trajectory")
+    add_case_args(p)
+    add_config_args(p)
+    p.set_defaults(func=run)
+
+
+# -- the action plan -------------------------------------------------------------------------------------
+def plan_actions(case: InsertionCase, length_mm: float, band_centre_mm: float, misalign_mm: float,
+                 misalign_deg: float, max_steps: int, target_depth_mm: float) -> np.ndarray:
+    """Open-loop actions from rigid kinematics: align to a slightly offset hand-off, then push in.
+
+    Per step the rotation is at most 1° per component and the translation 1 mm (Stage 1 bounds); the
+    insertion pushes 0.25 mm per step (Stage 2 axial bound).
+    """
+    pose = straight_pose(case.initial_g, length_mm)
+    c = pose.point(band_centre_mm)
+    R = pose.rotation
+    tip_local = np.array([0.0, length_mm - band_centre_mm, 0.0])
+    t_goal = np.array([0.0, math.cos(math.radians(misalign_deg)), math.sin(math.radians(misalign_deg))])
+    tip_goal = np.array([misalign_mm, -2.0, 0.0])
+    actions = []
+    for _ in range(max_steps):
+        axis = R[:, 1]
+        w = np.cross(axis, t_goal)
+        ang = math.atan2(np.linalg.norm(w), float(np.dot(axis, t_goal)))
+        rot = np.degrees(w / max(np.linalg.norm(w), 1e-12) * ang) if ang > 1e-9 else np.zeros(3)
+        rot = np.clip(rot, -1.0, 1.0)
+        R_new = rotvec_to_matrix(np.radians(rot)) @ R
+        tip_after_rot = c + R_new @ tip_local
+        dp = np.clip(tip_goal - tip_after_rot, -1.0, 1.0)
+        if np.abs(rot).max() < 1e-6 and np.abs(dp).max() < 1e-6:
+            break
+        actions.append(np.concatenate([dp, rot]))
+        c, R = c + dp, R_new
+    pushes = int(math.ceil((target_depth_mm + 2.0) / 0.25))
+    actions += [np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0])] * max(0, min(pushes, max_steps - len(actions)))
+    return np.asarray(actions)
+
+
+# -- running ---------------------------------------------------------------------------------------------
+@dataclass
+class Rollout:
+    """What one backend did with one case."""
+
+    backend: str
+    g: np.ndarray  # [T+1, 5]
+    tip: np.ndarray  # [T+1, 3]
+    time_s: np.ndarray
+    contact: np.ndarray  # [T] bool, backend-reported contact after each step
+    wall_s: float
+    failure: str | None
+
+
+def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float) -> Rollout:
+    """Step the whole action sequence; a nonconverged step ends the rollout (and is recorded)."""
+    state = backend.reset(case)
+    geo = backend.geometry(state)
+    gs, tips, ts, contact = [geo.g], [geo.tip], [0.0], []
+    failure = None
+    t0 = time.perf_counter()
+    for k, a in enumerate(actions):
+        state, info = backend.step(state, a, dt)
+        if not info.converged:
+            failure = f"step {k}: {info.reason}"
+            break
+        geo = backend.geometry(state)
+        gs.append(geo.g)
+        tips.append(geo.tip)
+        ts.append(state.time)
+        contact.append(info.contact_count > 0)
+    return Rollout(backend.name, np.asarray(gs), np.asarray(tips), np.asarray(ts), np.asarray(contact, bool),
+                   time.perf_counter() - t0, failure)
+
+
+def statics_rows(backend: Any) -> list[dict[str, Any]]:
+    """Small-deflection cantilever errors vs the closed form (free length = length − clamp)."""
+    rows = []
+    for mat, force in STATICS_LOADS:
+        p = StaticsProblem(material=get_material(mat), tip_force_n=(0.0, 0.0, -force))
+        EI = p.material.young * math.pi * (0.5e-3 * p.diameter_mm) ** 4 / 4
+        closed = force * (p.free_length_mm * 1e-3) ** 3 / (3 * EI) * 1e3
+        try:
+            r = backend.statics(p)
+        except CapabilityError as exc:
+            rows.append({"material": mat, "force_n": force, "error": str(exc)})
+            continue
+        rows.append({
+            "material": mat, "force_n": force, "closed_form_mm": closed,
+            "tip_deflection_mm": float(-r.tip_displacement_mm[2]),
+            "error_pct": 100.0 * (float(-r.tip_displacement_mm[2]) / closed - 1.0),
+            "converged": r.converged, "wall_s": r.wall_s,
+        })
+    return rows
+
+
+def onset_index(r: Rollout) -> int | None:
+    """Index (into g/tip) of the first state with reported contact."""
+    hits = np.flatnonzero(r.contact)
+    return int(hits[0]) + 1 if len(hits) else None
+
+
+def deviations(r: Rollout, ref: Rollout) -> dict[str, float | None]:
+    """Max tip distance to the reference before (and after) the reference's contact onset."""
+    n = min(len(r.tip), len(ref.tip))
+    d = np.linalg.norm(r.tip[:n] - ref.tip[:n], axis=1)
+    k = onset_index(ref)
+    k = n if k is None else min(k, n)
+    return {
+        "pre_contact_max_mm": float(d[:k].max()) if k > 0 else None,
+        "post_contact_max_mm": float(d[k:].max()) if n > k else None,
+        "post_contact_final_mm": float(d[n - 1]) if n > k else None,
+        "compared_steps": n - 1,
+    }
+
+
+# -- reporting -------------------------------------------------------------------------------------------
+def _fmt(v: Any, spec: str = ".3f") -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
+def write_plots(out: Path, case_id: str, rolls: list[Rollout], ref: Rollout) -> list[str]:
+    """Overlay plots: tip x / z / depth over time; radial and tilt errors; deviation from the reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for r in rolls:
+        for i, (col, lab) in enumerate(((0, "x (mm)"), (1, "z (mm)"), (2, "depth d (mm)"))):
+            ax[i].plot(r.time_s, r.g[:, col], label=r.backend)
+            ax[i].set_ylabel(lab)
+        k = onset_index(r)
+        if k is not None:
+            for a in ax:
+                a.axvline(r.time_s[k], ls=":", lw=0.8, color=a.lines[-1].get_color())
+    ax[0].legend()
+    ax[-1].set_xlabel("time (s)")
+    fig.suptitle(f"tip trajectory, case {case_id} (dotted: contact onset)")
+    fig.tight_layout()
+    files.append(f"{case_id}_tip.png")
+    fig.savefig(out / files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for r in rolls:
+        ax[0].plot(r.time_s, radial_error(r.g), label=r.backend)
+        ax[1].plot(r.time_s, tilt_error(r.g), label=r.backend)
+        n = min(len(r.tip), len(ref.tip))
+        ax[2].semilogy(r.time_s[:n], np.linalg.norm(r.tip[:n] - ref.tip[:n], axis=1) + 1e-9, label=r.backend)
+    ax[0].set_ylabel("radial error (mm)")
+    ax[1].set_ylabel("tilt error (°)")
+    ax[2].set_ylabel(f"|tip − {ref.backend}| (mm)")
+    ax[0].legend()
+    ax[-1].set_xlabel("time (s)")
+    fig.suptitle(f"radial / tilt error and deviation, case {case_id}")
+    fig.tight_layout()
+    files.append(f"{case_id}_errors.png")
+    fig.savefig(out / files[-1], dpi=110)
+    plt.close(fig)
+    return files
+
+
+def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float) -> str:
+    """The report's tables."""
+    lines = ["# Backend comparison", "", "## Statics: tip deflection vs F L³/(3 E I), free length 90 mm", ""]
+    names = list(statics)
+    lines.append("| backend | " + " | ".join(f"{m} {f:g} N (%)" for m, f in STATICS_LOADS) + " | wall (ms) |")
+    lines.append("|---" * (len(STATICS_LOADS) + 2) + "|")
+    for b in names:
+        cells = [_fmt(r.get("error_pct"), "+.3f") if "error_pct" in r else "n/a" for r in statics[b]]
+        wall = sum(r.get("wall_s", 0.0) for r in statics[b]) / max(1, len(statics[b])) * 1e3
+        lines.append(f"| {b} | " + " | ".join(cells) + f" | {wall:.1f} |")
+    for cid, c in cases.items():
+        lines += ["", f"## Insertion, case {cid} (reference: {c['reference']}, {c['steps']} actions)", ""]
+        lines.append("| backend | statics max abs err (%) | tip dev. pre-contact (mm) | tip dev. post-contact "
+                     "max / final (mm) | contact onset (s) | final depth (mm) | final radial (mm) | "
+                     "final tilt (°) | wall (s) | real-time factor | failure |")
+        lines.append("|---" * 11 + "|")
+        for b, row in c["backends"].items():
+            errs = [abs(r["error_pct"]) for r in statics.get(b, []) if "error_pct" in r]
+            dev = row["deviation"]
+            post = (f"{_fmt(dev['post_contact_max_mm'])} / {_fmt(dev['post_contact_final_mm'])}"
+                    if dev["post_contact_max_mm"] is not None else "–")
+            lines.append(
+                f"| {b} | {_fmt(max(errs) if errs else None)} | {_fmt(dev['pre_contact_max_mm'], '.4f')} | "
+                f"{post} | {_fmt(row['contact_onset_s'], '.2f')} | {_fmt(row['final_depth_mm'], '.2f')} | "
+                f"{_fmt(row['final_radial_mm'])} | {_fmt(row['final_tilt_deg'])} | {row['wall_s']:.2f} | "
+                f"{_fmt(row['real_time_factor'], '.2f')} | {row['failure'] or ''} |"
+            )
+        lines.append("")
+        lines.append(f"Pre-contact tolerance {tol} mm: " + ", ".join(
+            f"{b} {'within' if (r['deviation']['pre_contact_max_mm'] or 0.0) <= tol else 'OUTSIDE'}"
+            for b, r in c["backends"].items()))
+        lines += ["", *(f"![{f}]({f})" for f in c["plots"])]
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every backend on the statics and on each selected case; write the report folder."""
+    cfg = config_from_args(args)
+    names = [n.strip() for n in args.backends.split(",") if n.strip()]
+    if not names:
+        raise ValueError("--backends must name at least one backend")
+    ref_name = args.reference or names[0]
+    if ref_name not in names:
+        raise ValueError(f"--reference={ref_name!r} is not among --backends={names}")
+    if args.cases is None and args.case is None:
+        args.case = "id-000"  # one in-distribution case unless told otherwise
+    cases = cases_from_args(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    task = cfg.task
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reg = get_registry()
+        backends = {n: reg.create("backends", n, task=task, **(
+            cfg.backend.options if n == cfg.backend.type else {})) for n in names}
+    statics = {n: statics_rows(b) for n, b in backends.items()}
+    results: dict[str, Any] = {"statics": statics, "cases": {}}
+    dt = task.stage2.dt_s
+    for case in cases:
+        t = task.with_diameter(case.diameter_mm)
+        actions = plan_actions(case, t.rod.length_mm, t.grasp.centre(case.grasp, t.rod), args.misalign_mm,
+                               args.misalign_deg, args.max_steps, args.target_depth_mm)
+        rolls = {n: rollout(b, case, actions, dt) for n, b in backends.items()}
+        ref = rolls[ref_name]
+        rows = {}
+        for n, r in rolls.items():
+            k = onset_index(r)
+            sim_t = float(r.time_s[-1])
+            rows[n] = {
+                "deviation": deviations(r, ref),
+                "contact_onset_s": float(r.time_s[k]) if k is not None else None,
+                "final_depth_mm": float(r.g[-1, 2]),
+                "final_radial_mm": float(radial_error(r.g[-1])),
+                "final_tilt_deg": float(tilt_error(r.g[-1])),
+                "wall_s": r.wall_s,
+                "real_time_factor": sim_t / r.wall_s if r.wall_s > 0 else None,
+                "failure": r.failure,
+                "trajectory_g": r.g.tolist(),
+            }
+        plots = write_plots(out, case.id, list(rolls.values()), ref)
+        results["cases"][case.id] = {"reference": ref_name, "steps": len(actions), "backends": rows,
+                                     "plots": plots, "actions": actions.tolist()}
+    tables = {cid: {k: v for k, v in c.items()} for cid, c in results["cases"].items()}
+    (out / "report.md").write_text(markdown(statics, tables, args.tolerance_mm))
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    write_run_manifest(out, cfg, "compare", backends=names, reference=ref_name, cases=[c.id for c in cases],
+                       describe={n: b.describe() for n, b in backends.items()})
+    print((out / "report.md").read_text())
+    failed = [n for c in results["cases"].values() for n, r in c["backends"].items() if r["failure"]]
+    return 1 if failed else 0
