@@ -21,7 +21,7 @@ from .cases import CaseSetSpec, InsertionCase, _initial
 from .config import RunConfig, build
 from .evaluation import components
 from .materials import TRAINING_MATERIALS
-from .policy import Frame
+from .policy import Frame, policy_frames
 from .runner import run_episode
 
 
@@ -82,13 +82,8 @@ class RecordingPlant:
         self.stage = 2
 
 
-def _labels(frame: Frame) -> np.ndarray:
-    obs = frame.observation
-    return np.stack([np.asarray(obs["side"], np.uint8), np.asarray(obs["wrist"], np.uint8)])
-
-
 def samples_from_log(log: list[tuple[np.ndarray | None, Frame]], history: int, horizon: int,
-                     execute: int) -> dict[str, np.ndarray] | None:
+                     execute: int, stride: int = 1) -> dict[str, np.ndarray] | None:
     """Cut policy samples at the decision points of a Stage 2 log (see module docstring)."""
     moves = [i for i, (a, _) in enumerate(log) if a is not None]
     if not moves:
@@ -108,7 +103,7 @@ def samples_from_log(log: list[tuple[np.ndarray | None, Frame]], history: int, h
         chunk[:n], valid[:n], fut[:n] = actions[j: j + n], 1, after[j: j + n]
         fut[n:] = after[-1]
         phase = 2 if n < horizon else (0 if src[2] < 0 else 1)
-        out["frames"].append(np.stack([_labels(f) for f in before[-history:]]))
+        out["frames"].append(np.stack([policy_frames(f.observation, stride) for f in before[-history:]]))
         out["actions"].append(chunk)
         out["action_valid"].append(valid)
         out["g"].append(src)
@@ -134,7 +129,7 @@ def collect_job(job: CollectJob) -> dict[str, Any]:
     if not result.success:
         return base
     s2 = task.stage2
-    samples = samples_from_log(plant.log, s2.history, s2.horizon, s2.execute)
+    samples = samples_from_log(plant.log, s2.history, s2.horizon, s2.execute, cfg.perception.stride)
     if samples is None:
         return {**base, "success": False, "failure": "no decision point with two valid frames"}
     cell = case.extras.get("hole_cell")

@@ -53,15 +53,28 @@ class ExecutorConfig:
 
 @dataclass
 class PerceptionConfig:
-    """Renderer and geometry estimator (perception plugins) and the camera resolution."""
+    """Renderer and geometry estimator (perception plugins), camera and policy-frame resolutions.
+
+    The geometry estimator works at the camera resolution; learned policies and world models see
+    the semantic frames downsampled to ``policy_resolution`` (the paper's 64 × 64 masks).
+    """
 
     renderer: str = "raycast"
     estimator: str = "geometry"
-    resolution: int = 64
+    resolution: int = 128
+    policy_resolution: int = 64
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 1024:
             raise ConfigError(f"perception.resolution={self.resolution} must lie in [8, 1024]")
+        if self.policy_resolution < 8 or self.resolution % self.policy_resolution:
+            raise ConfigError(f"perception.policy_resolution={self.policy_resolution} must be >= 8 and divide "
+                              f"perception.resolution={self.resolution}")
+
+    @property
+    def stride(self) -> int:
+        """Downsampling factor from camera to policy frames."""
+        return self.resolution // self.policy_resolution
 
 
 @dataclass

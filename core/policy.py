@@ -61,6 +61,11 @@ class WorldModel(Protocol):
         """Geometry ``[k, H + 1, 5]`` (index 0: the current geometry)."""
 
 
+def policy_frames(observation: dict[str, np.ndarray], stride: int) -> np.ndarray:
+    """Side and wrist label images ``[2, H, W]`` downsampled by ``stride`` (nearest: labels stay labels)."""
+    return np.stack([np.asarray(observation[v], dtype=np.uint8)[::stride, ::stride] for v in ("side", "wrist")])
+
+
 def select_chunk(predicted: np.ndarray, execute: int, tol: float = 1e-9) -> int:
     """The paper's selection rule after ``execute`` predicted actions.
 

@@ -139,21 +139,24 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
     """Propose K chunks, predict, select, execute H_e actions, re-observe; until success or a budget."""
     spec = task.stage2
     history: list[Frame] = [frame] if frame.valid else []
-    controls = recoveries = 0
+    controls = recovering = 0
     while controls < spec.budget:
         if spec.success(frame.info["geometry"].g):
             result.stage2_success = True
             break
-        if len(history) < spec.history:
-            if recoveries >= spec.recovery_budget:
+        if not frame.valid or len(history) < spec.history:
+            # hold position and reacquire, up to the recovery budget of consecutive holds
+            if recovering >= spec.recovery_budget:
                 result.failure = "stage2: recovery budget exhausted"
                 break
             frame = plant.hold()
-            recoveries += 1
+            recovering += 1
             controls += 1
+            _record(result, 2, np.zeros(6), frame, None)
             if frame.valid:
                 history.append(frame)
             continue
+        recovering = 0
         chunks = policy.propose(history[-spec.history:], spec.proposals, rng)
         chunks, _ = spec.bounds.clip(chunks)
         index = 0
@@ -173,8 +176,6 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
             break
         if frame.valid:
             history.append(frame)
-        else:
-            history = history[:0]
     else:
         if spec.success(frame.info["geometry"].g):
             result.stage2_success = True

@@ -33,7 +33,7 @@ def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_run_manifest(out, cfg, "collect " + " ".join(sys.argv[2:]))
-    frame = (cfg.perception.resolution, cfg.perception.resolution)
+    frame = (cfg.perception.policy_resolution, cfg.perception.policy_resolution)
     meta = {"config": cfg.to_dict(), "versions": versions(), "kind": "expert demonstrations"}
     store = DemoStore.open_or_create(out / "demos.zarr", meta, frame,
                                      history=cfg.task.stage2.history, horizon=cfg.task.stage2.horizon)
