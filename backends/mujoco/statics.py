@@ -38,6 +38,7 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
         model = mujoco.MjModel.from_xml_string(rod_xml(spec))
         read = flex_reader(model)
         tip_body = int(model.flex_vertbodyid[model.flex_vertadr[0] + len(s) - 1])
+        prev_body = int(model.flex_vertbodyid[model.flex_vertadr[0] + len(s) - 2])
     else:
         from .legacy import cable_statics_model
 
@@ -56,9 +57,13 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
             mujoco.mj_kinematics(model, data)
             tip_point = read(model, data)[-1]
             mujoco.mj_applyFT(model, data, f * F, f * M, tip_point, tip_body, data.qfrc_applied)
-        else:
-            data.xfrc_applied[tip_body, :3] = f * F
-            data.xfrc_applied[tip_body, 3:] = f * M
+        else:  # vertices are points: a tip moment is a couple on the last edge (its twist part is lost)
+            mujoco.mj_kinematics(model, data)
+            pts = read(model, data)
+            e = pts[-1] - pts[-2]
+            fc = np.cross(f * M, e) / float(np.dot(e, e))
+            data.xfrc_applied[tip_body, :3] = f * F + fc
+            data.xfrc_applied[prev_body, :3] = -fc
         mujoco.mj_step(model, data)
         if not np.all(np.isfinite(data.qpos)):
             break

@@ -14,7 +14,13 @@ import numpy as np
 import pytest
 
 from rodforesight.core.backend import (
-    Capabilities, CapabilityError, RodBackend, RodState, StaticsProblem, StaticsResult, StepInfo,
+    Capabilities,
+    CapabilityError,
+    RodBackend,
+    RodState,
+    StaticsProblem,
+    StaticsResult,
+    StepInfo,
 )
 from rodforesight.core.cases import InsertionCase
 from rodforesight.core.geometry import Geometry, rotvec_to_matrix, straight_pose

@@ -1,0 +1,86 @@
+"""Exudyn backend physics: hole distance, statics vs closed form, and agreement with MuJoCo in contact."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rodforesight.backends.exudyn.backend import ExudynBackend, ExudynOptions
+from rodforesight.backends.exudyn.hole import hole_distance
+from rodforesight.core.backend import StaticsProblem
+from rodforesight.core.cases import InsertionCase
+from rodforesight.core.materials import MATERIALS
+
+pytest.importorskip("exudyn")
+R, D, W, B = 2.5, 20.0, 20.0, 30.0
+
+
+@pytest.mark.parametrize(
+    "p, dist, normal",
+    [
+        ((0.0, 5.0, 0.0), 2.5, (-1.0, 0.0, 0.0)),  # on the axis: the bore wall (any direction; +x chosen)
+        ((1.0, 5.0, 0.0), 1.5, (-1.0, 0.0, 0.0)),
+        ((0.0, 18.0, 0.3), 2.0, (0.0, -1.0, 0.0)),  # the bottom is nearer than the wall
+        ((6.0, -1.5, 0.0), 1.5, (0.0, -1.0, 0.0)),  # in front of the face
+        ((0.0, -4.0, -1.0), math.hypot(1.5, 4.0), (0.0, -4.0 / math.hypot(1.5, 4.0), 1.5 / math.hypot(1.5, 4.0))),
+        ((0.0, 4.0, 3.0), -0.5, (0.0, 0.0, -1.0)),  # inside the block, 0.5 behind the wall
+    ],
+)
+def test_hole_distance(p, dist, normal):
+    d, n = hole_distance(np.asarray(p, dtype=float), R, D, W, B)
+    assert d == pytest.approx(dist)
+    assert np.allclose(n, normal, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def backend():
+    return ExudynBackend()
+
+
+@pytest.mark.parametrize("material, force", [("aisi304", 1.0), ("pa66", 0.05)])
+def test_statics_tip_force_within_a_tenth_of_a_percent(backend, material, force):
+    mat = MATERIALS[material]
+    r = backend.statics(StaticsProblem(material=mat, tip_force_n=(0.0, 0.0, -force)))
+    EI = mat.young * np.pi * 0.002**4 / 4
+    closed = force * 0.09**3 / (3 * EI) * 1e3
+    assert r.converged
+    assert -r.tip_displacement_mm[2] / closed == pytest.approx(1.0, abs=0.001)  # measured +0.034 % (shear)
+
+
+def test_statics_tip_moment_rotation(backend):
+    mat = MATERIALS["aisi304"]
+    M = 0.05
+    r = backend.statics(StaticsProblem(material=mat, tip_moment_nm=(M, 0.0, 0.0)))
+    EI = mat.young * np.pi * 0.002**4 / 4
+    assert r.tip_displacement_mm[2] == pytest.approx(M * 0.09**2 / (2 * EI) * 1e3, rel=0.002)
+    assert r.tip_rotation_deg[0] == pytest.approx(math.degrees(M * 0.09 / EI), rel=0.002)
+
+
+def test_wall_contact_agrees_with_mujoco(backend):
+    """A tilted rod sliding along the bore: the lateral force and Coulomb ratio of MuJoCo.
+
+    The lateral force depends on the contact compliance: the imposed interference is ~0.1 mm and
+    Exudyn's penalty (1e5 N/m) takes ~50 µm of it, MuJoCo's soft constraint ~10 µm; measured 12 %.
+    """
+    from rodforesight.backends.mujoco.backend import MujocoBackend
+
+    case = InsertionCase("tilted", "aisi304", 4.0, 1, (0.0, 0.0, 0.0), (0.8, 0.3, -3.0, 2.0, -1.5), 0)
+    out = {}
+    for b in (backend, MujocoBackend()):
+        s = b.reset(case)
+        for _ in range(12):
+            s, info = b.step(s, np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]))
+            assert info.converged, info.reason
+        out[b.name] = (b.geometry(s).g, info.contact_force_n)
+    (ge, fe), (gm, fm) = out["exudyn"], out["mujoco"]
+    ne, nm = np.hypot(fe[0], fe[2]), np.hypot(fm[0], fm[2])
+    assert ne == pytest.approx(nm, rel=0.15)
+    assert -fe[1] / ne == pytest.approx(backend.task.contact.mu_dynamic, rel=0.03)
+    assert np.abs(ge[:2] - gm[:2]).max() < 0.06  # tip x, z (mm): measured 36 µm, the compliance gap
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="spectral_radius"):
+        ExudynOptions(spectral_radius=2.0)
+    with pytest.raises(ValueError, match="unknown exudyn option 'h'"):
+        ExudynOptions.from_options({"h": 1e-3})
