@@ -11,8 +11,9 @@ Stage rules (SPEC.md; :class:`~rodforesight.core.task.Stage1Spec`, :class:`Stage
 * stage 1 — success (hand-off) once the true geometry is within radial 1.5 mm, depth error 1.5 mm about
   d* = -10 mm and tilt 3° and the commanded motion has been zero for 5 consecutive valid frames;
   budget 100 motions; bounds ±1 mm and ±1° per motion;
-* stage 2 — success at depth ≥ 15 mm, radial ≤ 0.5 mm, tilt ≤ 2°; failure on more invalid observations
-  than the recovery budget (10); budget 160 controls; bounds ±0.5 mm transverse, [0, 0.25] mm axial, ±1°.
+* stage 2 — success at depth ≥ 15 mm, radial ≤ 0.5 mm, tilt ≤ 2°; failure when the recovery budget (10)
+  of consecutive invalid observations is used up (the runner holds and reacquires on each; a valid one
+  resets the count); budget 160 controls; bounds ±0.5 mm transverse, [0, 0.25] mm axial, ±1°.
 
 Both stages fail on solver nonconvergence (``terminated``, ``info["failure"] = "nonconvergence"``);
 exhausting the control budget ends the episode with ``truncated`` and ``info["failure"] =
@@ -253,10 +254,9 @@ class InsertionEnv(gym.Env):
                 success = self.stationary >= self.task.stage1.stationary_frames
             else:
                 success = self.task.stage2.success(g)
-                if not valid:
-                    self.invalid += 1
-                    if self.invalid > self.task.stage2.recovery_budget:
-                        failure = "recovery_budget"
+                self.invalid = self.invalid + 1 if not valid else 0
+                if self.invalid >= self.task.stage2.recovery_budget:
+                    failure = "recovery_budget"
         terminated = success or failure is not None
         truncated = not terminated and self.steps >= spec.budget
         if truncated:

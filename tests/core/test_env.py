@@ -112,7 +112,24 @@ def test_stage2_recovery_budget_on_lost_tracking():
         assert obs["valid"] == 0 and not obs["side"].any()
         if term:
             break
-    assert info["step"] == env.task.stage2.recovery_budget + 1 and info["failure"] == "recovery_budget"
+    assert info["step"] == env.task.stage2.recovery_budget and info["failure"] == "recovery_budget"
+
+
+def test_stage2_recovery_count_resets_on_a_valid_observation():
+    env = InsertionEnv(
+        segmenter="noisy", segmenter_options={"lose_prob": 0.3, "max_lost_frames": 3}, resolution=16, stage=2
+    )
+    env.reset(seed=2, options={"case": ENTRY})
+    run = invalid = 0
+    for _ in range(60):
+        obs, _, term, _, info = env.step(np.zeros(6))
+        run = run + 1 if obs["valid"] == 0 else 0
+        invalid += obs["valid"] == 0
+        assert info["invalid_count"] == run
+        assert (info["failure"] == "recovery_budget") == (run >= env.task.stage2.recovery_budget)
+        if term:
+            break
+    assert invalid > 10  # more invalid frames than the budget, but never ten in a row
 
 
 def test_stage2_can_start_from_a_committed_state(oracle_env):
