@@ -13,7 +13,7 @@ import numpy as np
 
 from ...core.materials import Material
 from .contact import HoleGeometry, contact_forces, edge_closest, edge_gap, surface_gap
-from .kernels import contact, elements
+from .kernels import band_matrix, contact, elements, inertia
 from .kinematics import element_strain, expm, logm, strain_matrix
 from .section import SectionLaw
 
@@ -122,8 +122,6 @@ class RodModel:
         # Newton matrix indefinite; exact when False (used by the consistency tests)
         self.project_contact_hessian = True
         self.use_numba = True  # compiled element kernel (kernels.py); False: the numpy reference
-        pq = np.arange(12)
-        self._band_rows = BW + pq[:, None] - pq[None, :]
 
     # ------------------------------------------------------------------ helpers
     def sample_points(self, x: np.ndarray) -> np.ndarray:
@@ -232,19 +230,37 @@ class RodModel:
         if loads.node_force is not None:
             F[:, :, :3] -= loads.node_force
         diag = np.zeros((b, self.n, 6))
+        Is_blocks = np.zeros((0, 1, 3, 3))
         if dt is not None:
             c = 1.0 / dt**2 + self.damping / dt
-            v_new = (x - hist.x) / dt
-            F[:, :, :3] += self.mass[None, :, None] * ((v_new - hist.v) / dt + self.damping * v_new)
             diag[:, :, :3] += (self.mass * c)[None, :, None]
-            dx = x - hist.x - dt * hist.v
-            energy += 0.5 / dt**2 * np.einsum("n,bni,bni->b", self.mass, dx, dx)
-            energy += 0.5 * self.damping / dt * np.einsum("n,bni,bni->b", self.mass, x - hist.x, x - hist.x)
-            w_new = logm(R @ np.swapaxes(hist.R, -1, -2)) / dt
-            Is = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R)
-            F[:, :, 3:] += np.einsum("bnij,bnj->bni", Is, (w_new - hist.w) / dt + self.damping * w_new)
-            th = w_new * dt
-            energy += np.einsum("bni,bnij,bnj->b", th, Is, 0.5 * (1 / dt**2 + self.damping / dt) * th - hist.w / dt)
+            if self.use_numba:
+                Fi, ei, Is_blocks = inertia(
+                    np.ascontiguousarray(x),
+                    np.ascontiguousarray(R),
+                    np.ascontiguousarray(hist.x),
+                    np.ascontiguousarray(hist.R),
+                    np.ascontiguousarray(hist.v),
+                    np.ascontiguousarray(hist.w),
+                    self.mass,
+                    self.rot_inertia,
+                    dt,
+                    self.damping,
+                )
+                F += Fi
+                energy += ei
+            else:
+                v_new = (x - hist.x) / dt
+                F[:, :, :3] += self.mass[None, :, None] * ((v_new - hist.v) / dt + self.damping * v_new)
+                dx = x - hist.x - dt * hist.v
+                energy += 0.5 / dt**2 * np.einsum("n,bni,bni->b", self.mass, dx, dx)
+                energy += 0.5 * self.damping / dt * np.einsum("n,bni,bni->b", self.mass, x - hist.x, x - hist.x)
+                w_new = logm(R @ np.swapaxes(hist.R, -1, -2)) / dt
+                Is = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R)
+                F[:, :, 3:] += np.einsum("bnij,bnj->bni", Is, (w_new - hist.w) / dt + self.damping * w_new)
+                th = w_new * dt
+                energy += np.einsum("bni,bnij,bnj->b", th, Is, 0.5 * c * th - hist.w / dt)
+                Is_blocks = Is * c
         # contact
         diag_info = {
             "min_gap": np.full(b, np.inf),
@@ -387,37 +403,7 @@ class RodModel:
         Ke = Ke_num if Ke_num is not None else self.element_tangent(x, R, strain, stress, D)
         if Kc is not None:
             Ke = Ke + Kc
-        if dt is not None:
-            Is_diag = np.einsum("bnij,nj,bnkj->bnik", hist.R, self.rot_inertia, hist.R) * (
-                1.0 / dt**2 + self.damping / dt
-            )
-        else:
-            Is_diag = None
-        fe_mask = np.concatenate([np.repeat(fixed[:, :-1, None], 6, -1), np.repeat(fixed[:, 1:, None], 6, -1)], -1)
-        keep = ~fe_mask
-        Ke = Ke * keep[..., :, None] if fixed_columns else Ke * keep[..., :, None] * keep[..., None, :]
-        ab = np.zeros((2 * BW + 1, b * self.dofs))
-        base = (np.arange(b) * self.dofs)[:, None] + 6 * np.arange(self.E)[None, :]  # [b, E]
-        cols = base[:, :, None] + np.arange(12)[None, None, :]  # [b, E, 12]
-        rows = np.broadcast_to(self._band_rows, (b, self.E, 12, 12))
-        colsq = np.broadcast_to(cols[:, :, None, :], (b, self.E, 12, 12))
-        for parity in (0, 1):
-            sl = slice(parity, None, 2)
-            ab[rows[:, sl].ravel(), colsq[:, sl].ravel()] += Ke[:, sl].ravel()
-        dg = diag.reshape(b, -1)
-        if Is_diag is not None:
-            # rotary inertia 3x3 blocks (couple only the node's own rotation unknowns)
-            Is_diag = np.where(fixed[:, :, None, None], 0.0, Is_diag)
-            nb = (np.arange(b) * self.dofs)[:, None] + 6 * np.arange(self.n)[None, :] + 3  # [b, n]
-            ii = np.arange(3)
-            r_idx = BW + ii[:, None] - ii[None, :]
-            c_idx = nb[:, :, None, None] + ii[None, None, None, :]
-            ab[np.broadcast_to(r_idx, Is_diag.shape).ravel(), np.broadcast_to(c_idx, Is_diag.shape).ravel()] += (
-                Is_diag.ravel()
-            )
-        dg = np.where(np.repeat(fixed, 6, -1), 0.0, dg)
-        ab[BW] += dg.ravel()
-        ab[BW] += np.repeat(fixed, 6, -1).ravel().astype(float)
+        ab = band_matrix(np.ascontiguousarray(Ke), np.ascontiguousarray(fixed), diag, Is_blocks, fixed_columns, BW)
         return res, ab, diag_info
 
     def _sample_free(self, fixed: np.ndarray) -> np.ndarray:

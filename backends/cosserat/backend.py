@@ -309,9 +309,12 @@ class CosseratBackend(RodBackend):
             xr[i, s.band_nodes] = ce[i] + s.band_offset @ Rge[i].T
             Rr[i, s.band_nodes] = Rge[i] @ s.band_frames
         loads = Loads(fixed)
-        _, _, inf_r = model.evaluate(xr, Rr, hist, loads, h, tangent=False)
         contact = np.any(hist.normal_lag > 0, -1) if model.hole is not None else np.zeros(b, bool)
-        rigid = inf_r["feasible"] & ~contact
+        rigid = ~contact
+        if model.hole is not None and np.any(rigid):
+            sub = np.nonzero(rigid)[0]
+            feas = model.evaluate(xr[sub], Rr[sub], hist.take(sub), Loads(fixed[sub]), h, tangent=False)[2]
+            rigid[sub] = feas["feasible"]
         x0 = np.where(rigid[:, None, None], xr, hist.x)
         R0 = np.where(rigid[:, None, None, None], Rr, hist.R)
         out = newton(

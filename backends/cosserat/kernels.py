@@ -173,7 +173,7 @@ def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic):
         if plastic:
             xi = s_tr - H * eps_p[f]
             over = abs(xi) - sy
-            if over > 0:
+            if over > 1e-9 * sy:  # on the yield surface at the start of a step: elastic tangent
                 dep = over / (E + H) * (1.0 if xi > 0 else -1.0)
                 et = Et_
         s = s_tr - E * dep
@@ -211,11 +211,22 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
     ep_out = np.zeros((nb, ne, nf))
     energy = np.zeros(nb)
     scale = np.zeros(nb)
+    xi = np.empty(6)
+    B = np.empty((6, 12))
+    C = np.empty((3, 3))
+    Hc = np.empty((3, 3))
+    xi2 = np.empty(6)
+    B2 = np.empty((6, 12))
+    C2 = np.empty((3, 3))
+    H2 = np.empty((3, 3))
+    W = np.empty((8, 3, 3))
+    Ep = np.empty((3, 3))
+    Rp = np.empty((3, 3))
     for ib in range(nb):
         ft, fr = 0.0, 0.0
         for e in range(ne):
             L = ell[e]
-            xi, B, C, Hc = strain_and_B(x[ib, e], x[ib, e + 1], R[ib, e], R[ib, e + 1], L, True)
+            strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], R[ib, e + 1], L, xi, B, C, Hc, W)
             st = xi - xi0[e]
             sig, D, ep, en = section(st, eps_p[ib, e], fx, fz, fw, E, H, sy, GA, GJ, plastic)
             strain_out[ib, e] = st
@@ -262,15 +273,13 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
                         Ke[ib, e, 9 + i, j] -= Gb[i, j]
                 # geometric part, rotation columns: forward differences of Bᵀσ at fixed σ (exact B)
                 for q in (3, 4, 5, 9, 10, 11):
-                    Ra = R[ib, e]
-                    Rb = R[ib, e + 1]
-                    dv = np.zeros(3)
-                    dv[q % 3] = h_r
+                    _expm_i(h_r if q % 3 == 0 else 0.0, h_r if q % 3 == 1 else 0.0, h_r if q % 3 == 2 else 0.0, Ep)
                     if q < 6:
-                        Ra = _mm(expm3(dv), Ra)
+                        _mm_i(Ep, R[ib, e], Rp)
+                        strain_and_B_into(x[ib, e], x[ib, e + 1], Rp, R[ib, e + 1], L, xi2, B2, C2, H2, W)
                     else:
-                        Rb = _mm(expm3(dv), Rb)
-                    xi2, B2, _, _ = strain_and_B(x[ib, e], x[ib, e + 1], Ra, Rb, L, True)
+                        _mm_i(Ep, R[ib, e + 1], Rp)
+                        strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, L, xi2, B2, C2, H2, W)
                     for p in range(12):
                         acc = 0.0
                         for k in range(6):
@@ -535,3 +544,182 @@ def contact(
                                 jj = j if j < 3 else j + 3
                                 Kc[ib, e, ii, jj] += coef * c[i] * c[j]
     return Fn, Kc, energy, g_out, fn_out, sl_out, n_out, p_out, a_out, fsum, gmin, feas, count
+
+
+# ---------------------------------------------------------------------------------------------- assembly
+@njit(cache=True)
+def band_matrix(Ke, fixed, diag, Is, fixed_columns, bw):
+    """Banded Newton matrix [2·bw+1, b·6n] of a batch: element blocks, diagonal terms, rotary inertia.
+
+    Rows of prescribed nodes become identity rows; their columns are dropped unless ``fixed_columns``.
+    ``Is`` [b, n, 3, 3] (rotary inertia blocks) may be empty (statics).
+    """
+    nb, ne = Ke.shape[0], Ke.shape[1]
+    n = ne + 1
+    dofs = 6 * n
+    ab = np.zeros((2 * bw + 1, nb * dofs))
+    for ib in range(nb):
+        off = ib * dofs
+        for e in range(ne):
+            for p in range(12):
+                node_p = e + p // 6
+                if fixed[ib, node_p]:
+                    continue
+                i = off + 6 * e + p
+                for q in range(12):
+                    node_q = e + q // 6
+                    if fixed[ib, node_q] and not fixed_columns:
+                        continue
+                    j = off + 6 * e + q
+                    ab[bw + i - j, j] += Ke[ib, e, p, q]
+        for k in range(n):
+            for d in range(6):
+                i = off + 6 * k + d
+                if fixed[ib, k]:
+                    ab[bw, i] += 1.0
+                else:
+                    ab[bw, i] += diag[ib, k, d]
+            if Is.shape[0] > 0 and not fixed[ib, k]:
+                for a in range(3):
+                    for c in range(3):
+                        i = off + 6 * k + 3 + a
+                        j = off + 6 * k + 3 + c
+                        ab[bw + i - j, j] += Is[ib, k, a, c]
+    return ab
+
+
+@njit(cache=True)
+def inertia(x, R, xn, Rn, vn, wn, mass, rot_inertia, dt, damping):
+    """Backward-Euler inertia and mass-proportional damping: forces [b, n, 6], energy [b], the
+    translational diagonal [b, n] and the rotary blocks [b, n, 3, 3] of the Newton matrix."""
+    nb, n = x.shape[0], x.shape[1]
+    F = np.zeros((nb, n, 6))
+    energy = np.zeros(nb)
+    c = 1.0 / dt**2 + damping / dt
+    Is_out = np.zeros((nb, n, 3, 3))
+    for ib in range(nb):
+        for k in range(n):
+            m = mass[k]
+            for i in range(3):
+                vnew = (x[ib, k, i] - xn[ib, k, i]) / dt
+                F[ib, k, i] = m * ((vnew - vn[ib, k, i]) / dt + damping * vnew)
+                dx = x[ib, k, i] - xn[ib, k, i] - dt * vn[ib, k, i]
+                energy[ib] += 0.5 / dt**2 * m * dx * dx + 0.5 * damping / dt * m * (x[ib, k, i] - xn[ib, k, i]) ** 2
+            Rk = R[ib, k]
+            Rnk = Rn[ib, k]
+            RRt = np.empty((3, 3))
+            for i in range(3):
+                for j in range(3):
+                    RRt[i, j] = Rk[i, 0] * Rnk[j, 0] + Rk[i, 1] * Rnk[j, 1] + Rk[i, 2] * Rnk[j, 2]
+            th = logm3(RRt)
+            Is = np.zeros((3, 3))
+            for i in range(3):
+                for j in range(3):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += Rnk[i, a] * rot_inertia[k, a] * Rnk[j, a]
+                    Is[i, j] = acc
+            for i in range(3):
+                acc = 0.0
+                acc2 = 0.0
+                for j in range(3):
+                    wnew = th[j] / dt
+                    acc += Is[i, j] * ((wnew - wn[ib, k, j]) / dt + damping * wnew)
+                    acc2 += Is[i, j] * (0.5 * c * th[j] - wn[ib, k, j] / dt)
+                F[ib, k, 3 + i] = acc
+                energy[ib] += th[i] * acc2
+                for j in range(3):
+                    Is_out[ib, k, i, j] = Is[i, j] * c
+    return F, energy, Is_out
+
+
+# ------------------------------------------------------------------ allocation-free strain variation
+@njit(cache=True, inline="always")
+def _mm_i(A, B, C):
+    for i in range(3):
+        a0, a1, a2 = A[i, 0], A[i, 1], A[i, 2]
+        for j in range(3):
+            C[i, j] = a0 * B[0, j] + a1 * B[1, j] + a2 * B[2, j]
+
+
+@njit(cache=True, inline="always")
+def _expm_i(v0, v1, v2, R):
+    th = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    a, b, _ = _coeffs(th)
+    # R = I + a K + b K², K² = v vᵀ − θ² I
+    R[0, 0] = 1.0 + b * (v0 * v0 - th * th)
+    R[1, 1] = 1.0 + b * (v1 * v1 - th * th)
+    R[2, 2] = 1.0 + b * (v2 * v2 - th * th)
+    R[0, 1] = -a * v2 + b * v0 * v1
+    R[1, 0] = a * v2 + b * v0 * v1
+    R[0, 2] = a * v1 + b * v0 * v2
+    R[2, 0] = -a * v1 + b * v0 * v2
+    R[1, 2] = -a * v0 + b * v1 * v2
+    R[2, 1] = a * v0 + b * v1 * v2
+
+
+@njit(cache=True, inline="always")
+def _lincomb_i(c0, c1, c2, v0, v1, v2, J):
+    """J = c0 I + c1 K + c2 K² for K = [v]×."""
+    t2 = v0 * v0 + v1 * v1 + v2 * v2
+    J[0, 0] = c0 + c2 * (v0 * v0 - t2)
+    J[1, 1] = c0 + c2 * (v1 * v1 - t2)
+    J[2, 2] = c0 + c2 * (v2 * v2 - t2)
+    J[0, 1] = -c1 * v2 + c2 * v0 * v1
+    J[1, 0] = c1 * v2 + c2 * v0 * v1
+    J[0, 2] = c1 * v1 + c2 * v0 * v2
+    J[2, 0] = -c1 * v1 + c2 * v0 * v2
+    J[1, 2] = -c1 * v0 + c2 * v1 * v2
+    J[2, 1] = c1 * v0 + c2 * v1 * v2
+
+
+@njit(cache=True)
+def strain_and_B_into(xa, xb, Ra, Rb, ell, xi, B, C, Hc, W):
+    """:func:`strain_and_B` writing into ``xi`` [6], ``B`` [6, 12], ``C``, ``Hc`` with workspace W [8, 3, 3]."""
+    Q, E2, JL, Jinv, T1, Sdr, A1, A2 = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7]
+    for i in range(3):
+        for j in range(3):
+            Q[i, j] = Ra[0, i] * Rb[0, j] + Ra[1, i] * Rb[1, j] + Ra[2, i] * Rb[2, j]
+    psi = logm3(Q)
+    p0, p1, p2 = psi[0], psi[1], psi[2]
+    _expm_i(0.5 * p0, 0.5 * p1, 0.5 * p2, E2)
+    _mm_i(Ra, E2, C)
+    d0, d1, d2 = xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]
+    for i in range(3):
+        xi[i] = (C[0, i] * d0 + C[1, i] * d1 + C[2, i] * d2) / ell
+        xi[3 + i] = psi[i] / ell
+    th = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if th < 1e-3:
+        dl = 1.0 / 12.0 + th * th / 720.0
+    else:
+        dl = 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
+    _lincomb_i(1.0, -0.5, dl, p0, p1, p2, JL)  # J_l⁻¹(ψ)
+    for i in range(3):
+        for j in range(3):
+            Jinv[i, j] = JL[i, 0] * Ra[j, 0] + JL[i, 1] * Ra[j, 1] + JL[i, 2] * Ra[j, 2]
+    _, bh, ch = _coeffs(0.5 * th)
+    _lincomb_i(1.0, -bh, ch, 0.5 * p0, 0.5 * p1, 0.5 * p2, E2)  # J_r(ψ/2)
+    _mm_i(C, E2, T1)
+    _mm_i(T1, Jinv, Hc)
+    for i in range(3):
+        for j in range(3):
+            Hc[i, j] *= 0.5
+    # Sdr = Cᵀ [dr]×
+    for i in range(3):
+        c0, c1, c2 = C[0, i], C[1, i], C[2, i]
+        Sdr[i, 0] = c1 * d2 - c2 * d1
+        Sdr[i, 1] = c2 * d0 - c0 * d2
+        Sdr[i, 2] = c0 * d1 - c1 * d0
+    _mm_i(Sdr, Hc, A2)
+    inv = 1.0 / ell
+    for i in range(3):
+        for j in range(3):
+            A1[i, j] = Sdr[i, j] - A2[i, j]
+            B[i, j] = -C[j, i] * inv
+            B[i, 6 + j] = C[j, i] * inv
+            B[i, 3 + j] = A1[i, j] * inv
+            B[i, 9 + j] = A2[i, j] * inv
+            B[3 + i, j] = 0.0
+            B[3 + i, 6 + j] = 0.0
+            B[3 + i, 3 + j] = -Jinv[i, j] * inv
+            B[3 + i, 9 + j] = Jinv[i, j] * inv

@@ -82,7 +82,7 @@ class SectionLaw:
         if self.plastic:
             xi = sig_tr - H * eps_p
             over = np.abs(xi) - sy
-            yielded = over > 0
+            yielded = over > 1e-9 * sy  # a fibre just on the yield surface (start of a step) is elastic
             dep = np.where(yielded, over / (E + H) * np.sign(xi), 0.0)
             sig = sig_tr - E * dep
             Et = np.where(yielded, E * H / (E + H), E)
