@@ -89,7 +89,6 @@ def newton(
             if not info["feasible"][i]
             else "non-finite residual at the start of the step"
         )
-    last_info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in info.items()}
     norm = np.abs(_scaled(res, ell)).max(-1)
     tol = tol + 1e-10 * info["force_scale"]  # round-off floor of large internal forces
     moving = x_target is not None
@@ -121,9 +120,13 @@ def newton(
         iters[act] += 1
         n0 = norm[act]
         slope = np.einsum("bi,bi->b", dq.reshape(len(act), -1), ra)  # dΠ/dα at α = 0 (< 0: descent)
-        alpha = np.ones(len(act))
-        pending = np.ones(len(act), bool)
-        best = {}
+        na = len(act)
+        alpha = np.ones(na)
+        pending = np.ones(na, bool)
+        have = np.zeros(na, bool)  # a usable fallback exists
+        b_nt, b_alpha = np.full(na, np.inf), np.zeros(na)
+        b_x, b_R = x[act].copy(), R[act].copy()
+        b_acc = np.zeros(na, bool)
         while np.any(pending):
             sub = np.nonzero(pending)[0]
             idx = act[sub]
@@ -139,29 +142,22 @@ def newton(
             armijo = (slope[sub] < 0) & (et <= e0[sub] + 1e-4 * alpha[sub] * slope[sub])
             accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | (armijo & (nt <= 10.0 * n0[sub])))
             accept |= ok_f & band_pending[idx]  # prescribed motion still under way: the largest feasible step
-            for j, k in enumerate(sub):
-                if not ok_f[j]:
-                    best.pop(k, None)  # larger steps lie beyond an infeasible point: never fall back to them
-                if accept[j] or (ok_f[j] and (k not in best or nt[j] < best[k][0])):
-                    best[k] = (
-                        nt[j],
-                        alpha[k],
-                        xt[j],
-                        Rt[j],
-                        {kk: (vv[j] if isinstance(vv, np.ndarray) else vv) for kk, vv in it_info.items()},
-                    )
-                if accept[j] or alpha[k] <= min_alpha:
-                    pending[k] = False
-                else:
-                    alpha[k] *= 0.5
+            have[sub[~ok_f]] = False  # larger steps lie beyond an infeasible point: never fall back to them
+            better = accept | (ok_f & (~have[sub] | (nt < b_nt[sub])))
+            u = sub[better]
+            b_nt[u], b_alpha[u], b_x[u], b_R[u] = nt[better], alpha[u], xt[better], Rt[better]
+            b_acc[u] = accept[better]
+            have[u] = True
+            stop = accept | (alpha[sub] <= min_alpha)
+            pending[sub[stop]] = False
+            alpha[sub[~stop]] *= 0.5
         for k, i in enumerate(act):
-            if k not in best:
+            if not have[k]:
                 failed[i] = True
                 reason[i] = f"line search found no feasible point (iteration {iters[i]})"
                 continue
-            nt, a, xt, Rt, inf = best[k]
+            nt, a, xt, Rt = b_nt[k], b_alpha[k], b_x[k], b_R[k]
             if moving and band_pending[i] and a == 1.0:
-                xt, Rt = xt.copy(), Rt.copy()
                 xt[fixed[i]] = x_target[i][fixed[i]]
                 Rt[fixed[i]] = R_target[i][fixed[i]]
                 band_pending[i] = False
@@ -169,13 +165,12 @@ def newton(
                 print(f"it {iters[i]} member {i}: |r| {n0[k]:.3e} -> {nt:.3e} alpha {a:.4f}")
             x[i], R[i] = xt, Rt
             norm[i] = nt
-            for kk, vv in inf.items():
-                if isinstance(vv, np.ndarray) and kk in last_info and isinstance(last_info[kk], np.ndarray):
-                    last_info[kk][i] = vv
             step = np.abs(dq[k]).max(0)
             small = a * max(step[:3].max() / model.length, step[3:].max()) < 1e-13
             if not band_pending[i] and (nt <= tol[i] or (small and nt <= 1e3 * tol[i])):
                 conv[i] = True
+    # diagnostics (contact forces, gaps, trial plastic strains) of the final configurations
+    _, _, last_info = model.evaluate(x, R, hist, loads, dt, tangent=False)
     for i in range(b):
         if band_pending[i] and reason[i] is None:
             reason[i] = "the prescribed grasp motion could not be reached without penetrating the holder"

@@ -31,6 +31,7 @@ from rodforesight.core.task import TaskSpec
 
 from .hole import hole_distance
 from .rod import X_TO_Y, Section
+from .strain import peak_bending_strain
 
 
 @dataclass(frozen=True)
@@ -440,10 +441,13 @@ class ExudynBackend(RodBackend):
             if gap < 0:
                 force += f
                 count += 1
+        strain = peak_bending_strain(pos * 1e3, 0.5 * state.key.diameter_mm)
         new = ExudynState(state.time + dt, state.key, q, v, c1, R1, dict(state.meta))
         info = StepInfo(True, substeps=steps, contact_force_n=force, contact_count=count,
                         min_gap_mm=gmin * 1e3,
-                        extras={"max_penetration_mm": pen_mm, "wall_s": time.perf_counter() - t0})
+                        extras={"max_penetration_mm": pen_mm, "wall_s": time.perf_counter() - t0,
+                                "max_bending_strain": strain,
+                                "beyond_yield": strain > m.material.yield_strain})
         return new, info
 
     def geometry(self, state: ExudynState) -> Geometry:

@@ -25,6 +25,7 @@ from rodforesight.core.task import TaskSpec
 
 from .gripper import GripperPose, check_action, quat_from_matrix
 from .model import BuiltModel, ModelKey, build_model
+from .strain import peak_bending_strain
 
 
 @dataclass(frozen=True)
@@ -156,6 +157,12 @@ class MujocoBackend(RodBackend):
                     return state, StepInfo(False, substeps=k + 1, reason=bad)
         self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6), 1.0)
         info = self._contact_info(bm, n, max_pen)
+        mujoco.mj_kinematics(m, d)
+        if hasattr(mujoco, "mj_flex"):
+            mujoco.mj_flex(m, d)
+        strain = peak_bending_strain(bm.centreline_mm(), 0.5 * state.key.diameter_mm)
+        info.extras["max_bending_strain"] = strain
+        info.extras["beyond_yield"] = strain > self.task.material(state.key.material).yield_strain
         new = MujocoState(
             state.time + dt, state.key, bm.get_state(), state.gripper.moved(a, 1.0), dict(state.meta)
         )

@@ -89,3 +89,12 @@ def test_options_are_validated():
         MujocoOptions(friction="kinetic")
     with pytest.raises(ValueError, match="unknown mujoco option 'dt'"):
         MujocoOptions.from_options({"dt": 1e-3})
+
+
+def test_peak_bending_strain_of_an_arc():
+    from rodforesight.backends.mujoco.strain import peak_bending_strain
+
+    rho = 500.0  # mm
+    ang = np.linspace(0.0, 100.0 / rho, 21)
+    pts = np.stack([rho * (1 - np.cos(ang)), rho * np.sin(ang), 0 * ang], 1)
+    assert peak_bending_strain(pts, 2.0) == pytest.approx(2.0 / rho, rel=1e-3)
