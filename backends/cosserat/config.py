@@ -11,8 +11,9 @@ class CosseratOptions:
     """Options of :class:`~rodforesight.backends.cosserat.backend.CosseratBackend`.
 
     ``elements`` 0 means "use task.rod.elements". Contact acts at ``contact_samples`` points per
-    element (spheres of the rod radius on the chord); friction is a tangential spring of stiffness
-    ``friction_stiffness_n_per_m`` bounded by Coulomb's law.
+    element (1: the nodes, spheres of the rod radius) plus each chord's point closest to the entry
+    edge; the compiled kernel handles 1 (more fall back to numpy). Friction is a tangential spring of
+    stiffness ``friction_stiffness_n_per_m`` bounded by Coulomb's law.
     """
 
     elements: int = 0
