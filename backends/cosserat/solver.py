@@ -7,6 +7,7 @@ iteration (block-diagonal matrix). Members that converge are frozen while the re
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 from scipy.linalg import solve_banded
@@ -44,6 +45,52 @@ def _take(loads: Loads, idx) -> Loads:
         None if loads.load_factor is None else loads.load_factor[idx],
         None if loads.node_force is None else loads.node_force[idx],
     )
+
+
+def _search(c: SimpleNamespace, members: np.ndarray, d: np.ndarray) -> None:
+    """Backtracking line search along d for the local members; merges its step into the best.
+
+    An accepted step wins; otherwise the trial with the smallest residual is kept as a fallback,
+    unless a smaller, infeasible trial came after it (the path to it crosses the holder).
+    """
+    slope = np.einsum("bi,bi->b", d.reshape(c.na, -1), c.ra)  # dΠ/dα at α = 0 (< 0: descent)
+    alpha = np.ones(c.na)
+    pending = np.zeros(c.na, bool)
+    pending[members] = True
+    l_ok = np.zeros(c.na, bool)
+    l_acc = np.zeros(c.na, bool)
+    l_nt, l_alpha = np.full(c.na, np.inf), np.zeros(c.na)
+    l_x, l_R = c.x[c.act].copy(), c.R[c.act].copy()
+    while np.any(pending):
+        sub = np.nonzero(pending)[0]
+        idx = c.act[sub]
+        xt = c.x[idx] + alpha[sub, None, None] * d[sub, :, :3]
+        Rt = expm(alpha[sub, None, None] * d[sub, :, 3:]) @ c.R[idx]
+        rt, _, it_info = c.model.evaluate(xt, Rt, c.hist.take(idx), _take(c.loads, idx), c.dt, tangent=False)
+        nt = np.abs(_scaled(rt, c.ell)).max(-1)
+        ok_f = it_info["feasible"] & np.all(np.isfinite(rt), -1)
+        if "g_free" in it_info:  # fraction to the boundary: no gap may shrink below 10 % in one step
+            g0 = c.inf_a["g_free"][sub]
+            ok_f &= np.all((it_info["g_free"] >= 0.1 * g0) | (g0 > 10 * c.model.ghat), -1)
+        et = it_info["energy"]
+        armijo = (slope[sub] < 0) & (et <= c.e0[sub] + 1e-4 * alpha[sub] * slope[sub])
+        accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * c.n0[sub]) | (armijo & (nt <= 10.0 * c.n0[sub])))
+        accept |= ok_f & c.band_pending[idx]  # prescribed motion under way: the largest feasible step
+        l_ok[sub[~ok_f]] = False
+        better = accept | (ok_f & (~l_ok[sub] | (nt < l_nt[sub])))
+        u = sub[better]
+        l_nt[u], l_alpha[u], l_x[u], l_R[u] = nt[better], alpha[u], xt[better], Rt[better]
+        l_ok[u] = True
+        l_acc[u] = accept[better]
+        stop = accept | (alpha[sub] <= c.min_alpha)
+        pending[sub[stop]] = False
+        alpha[sub[~stop]] *= 0.5
+    take = l_ok & (l_acc | (~c.b_acc & (~c.have | (l_nt < c.b_nt))))
+    take[np.setdiff1d(np.arange(c.na), members)] = False
+    c.b_nt[take], c.b_alpha[take], c.b_x[take], c.b_R[take] = l_nt[take], l_alpha[take], l_x[take], l_R[take]
+    c.b_dq[take] = d[take]
+    c.b_acc[take] = l_acc[take]
+    c.have[take] = True
 
 
 def _band_error(x, R, fixed, xt, Rt) -> np.ndarray:
@@ -119,38 +166,55 @@ def newton(
         dq = dq.reshape(len(act), model.n, 6)
         iters[act] += 1
         n0 = norm[act]
-        slope = np.einsum("bi,bi->b", dq.reshape(len(act), -1), ra)  # dΠ/dα at α = 0 (< 0: descent)
         na = len(act)
-        alpha = np.ones(na)
-        pending = np.ones(na, bool)
-        have = np.zeros(na, bool)  # a usable fallback exists
+        have = np.zeros(na, bool)  # a usable step exists
         b_nt, b_alpha = np.full(na, np.inf), np.zeros(na)
         b_x, b_R = x[act].copy(), R[act].copy()
         b_acc = np.zeros(na, bool)
-        while np.any(pending):
-            sub = np.nonzero(pending)[0]
-            idx = act[sub]
-            xt = x[idx] + alpha[sub, None, None] * dq[sub, :, :3]
-            Rt = expm(alpha[sub, None, None] * dq[sub, :, 3:]) @ R[idx]
-            rt, _, it_info = model.evaluate(xt, Rt, hist.take(idx), _take(loads, idx), dt, tangent=False)
-            nt = np.abs(_scaled(rt, ell)).max(-1)
-            ok_f = it_info["feasible"] & np.all(np.isfinite(rt), -1)
-            if "g_free" in it_info:  # fraction to the boundary: no gap may shrink below 10 % in one step
-                g0 = inf_a["g_free"][sub]
-                ok_f &= np.all((it_info["g_free"] >= 0.1 * g0) | (g0 > 10 * model.ghat), -1)
-            et = it_info["energy"]
-            armijo = (slope[sub] < 0) & (et <= e0[sub] + 1e-4 * alpha[sub] * slope[sub])
-            accept = ok_f & ((nt <= (1.0 - 1e-4 * alpha[sub]) * n0[sub]) | (armijo & (nt <= 10.0 * n0[sub])))
-            accept |= ok_f & band_pending[idx]  # prescribed motion still under way: the largest feasible step
-            have[sub[~ok_f]] = False  # larger steps lie beyond an infeasible point: never fall back to them
-            better = accept | (ok_f & (~have[sub] | (nt < b_nt[sub])))
-            u = sub[better]
-            b_nt[u], b_alpha[u], b_x[u], b_R[u] = nt[better], alpha[u], xt[better], Rt[better]
-            b_acc[u] = accept[better]
-            have[u] = True
-            stop = accept | (alpha[sub] <= min_alpha)
-            pending[sub[stop]] = False
-            alpha[sub[~stop]] *= 0.5
+        b_dq = dq.copy()
+
+        c = SimpleNamespace(
+            na=na,
+            ra=ra,
+            act=act,
+            x=x,
+            R=R,
+            model=model,
+            hist=hist,
+            loads=loads,
+            dt=dt,
+            ell=ell,
+            inf_a=inf_a,
+            e0=e0,
+            n0=n0,
+            band_pending=band_pending,
+            min_alpha=min_alpha,
+            b_acc=b_acc,
+            have=have,
+            b_nt=b_nt,
+            b_alpha=b_alpha,
+            b_x=b_x,
+            b_R=b_R,
+            b_dq=b_dq,
+        )
+        _search(c, np.arange(na), dq)
+        # Levenberg–Marquardt fallback: a near-singular or indefinite matrix (a column near buckling, a rod
+        # pinched between walls) gives a useless Newton step; damp the diagonal and search again
+        for mu in (1e-4, 1e-2, 1.0):
+            todo = np.nonzero(~b_acc & (~have | (b_nt >= n0)))[0]  # only where the Newton step is useless
+            if len(todo) == 0:
+                break
+            abd = ab.copy()
+            dg = np.abs(ab[BW]).reshape(na, -1)
+            damp = np.zeros_like(dg)
+            damp[todo] = mu * np.maximum(dg[todo], 1e-12 * dg[todo].max(-1, keepdims=True))
+            abd[BW] += damp.ravel()
+            try:
+                dqd = solve_banded((BW, BW), abd, rhs.ravel(), check_finite=True).reshape(na, model.n, 6)
+            except (np.linalg.LinAlgError, ValueError):
+                break
+            _search(c, todo, dqd)
+        dq = b_dq
         for k, i in enumerate(act):
             if not have[k]:
                 failed[i] = True
