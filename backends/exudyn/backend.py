@@ -41,9 +41,10 @@ class ExudynOptions:
     step_size: float = 1e-3
     spectral_radius: float = 0.6
     newton_tolerance: float = 1e-6
-    contact_stiffness: float = 1e5  # N/m, penalty on the surface gap (1e6 chatters at the entry edge)
+    contact_stiffness: float = 1e6  # N/m, penalty on the surface gap (C1 onset: see contact_smoothing)
     contact_damping: float = 50.0  # N s/m, on the normal approach velocity while in contact
     friction_velocity: float = 1e-4  # m/s, Coulomb regularisation
+    contact_smoothing: float = 5e-6  # m, quadratic onset of the penalty
     midpoints: bool = True  # contact points at element midpoints as well as nodes
     max_penetration_mm: float = 0.5
     beam_damping: float = 1e-4  # stiffness-proportional section damping (s)
@@ -53,7 +54,8 @@ class ExudynOptions:
             raise ValueError(f"exudyn.step_size={self.step_size!r} must lie in (0, 0.05] s")
         if not (0 <= self.spectral_radius <= 1):
             raise ValueError(f"exudyn.spectral_radius={self.spectral_radius!r} must lie in [0, 1]")
-        for name in ("newton_tolerance", "contact_stiffness", "friction_velocity", "max_penetration_mm"):
+        for name in ("newton_tolerance", "contact_stiffness", "friction_velocity", "max_penetration_mm",
+                     "contact_smoothing"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"exudyn.{name}={getattr(self, name)!r} must be > 0")
         if self.contact_damping < 0 or self.beam_damping < 0:
@@ -190,7 +192,6 @@ class _Model:
         self.radius = rod.radius_mm * 1e-3
         self.mu = task.contact.mu_dynamic
         self.max_pen = np.zeros(1)
-        self.abort_penetration = 10 * opts.max_penetration_mm * 1e-3
         self.contact_objs = [
             mbs.AddObject(ObjectConnectorCartesianSpringDamper(
                 markerNumbers=[m0, mk], stiffness=[0.0] * 3, damping=[0.0] * 3,
@@ -221,6 +222,25 @@ class _Model:
             return float(self.drive_start[j, c] + f * (self.drive_end[j, c] - self.drive_start[j, c]))
 
         return fn
+
+    def contact_points(self, q: np.ndarray, v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (m, m/s) of every contact point for coordinates ``q``."""
+        pos = self.positions(q)
+        vel = self.positions(v) - self.ref_points if v is not None else np.zeros_like(pos)
+        pts, vels = [pos], [vel]
+        if self.opts.midpoints:
+            pts.append(0.5 * (pos[1:] + pos[:-1]))
+            vels.append(0.5 * (vel[1:] + vel[:-1]))
+        for e, xl in self.edge_points(pos):
+            w = xl / float(self.s[e + 1] - self.s[e]) + 0.5
+            pts.append(((1 - w) * pos[e] + w * pos[e + 1])[None])
+            vels.append(((1 - w) * vel[e] + w * vel[e + 1])[None])
+        return np.concatenate(pts), np.concatenate(vels)
+
+    def min_gap(self, q: np.ndarray) -> float:
+        """Smallest surface gap (m) over the contact points."""
+        pts, _ = self.contact_points(q)
+        return min(hole_distance(p, *self.hole_dims)[0] for p in pts) - self.radius
 
     def edge_points(self, pos: np.ndarray) -> list[tuple[int, float]]:
         """(element, local x) where an element crosses the entry plane y = 0."""
@@ -253,7 +273,11 @@ class _Model:
         if gap >= 0.0:
             return np.zeros(3), gap
         vn = float(np.dot(v, nrm))
-        fn = self.opts.contact_stiffness * (-gap) - self.opts.contact_damping * min(vn, 0.0)
+        pen, delta = -gap, self.opts.contact_smoothing
+        # C1 penalty (quadratic over the first ``delta`` of penetration) and damping that fades in with it:
+        # a kinked force-gap law stalled Newton at the entry edge for the light PA66 rod
+        elastic = 0.5 * pen * pen / delta if pen < delta else pen - 0.5 * delta
+        fn = self.opts.contact_stiffness * elastic - self.opts.contact_damping * vn * min(1.0, pen / delta)
         fn = max(fn, 0.0)
         vt = v - vn * nrm
         speed = math.sqrt(float(np.dot(vt, vt)) + self.opts.friction_velocity**2)
@@ -273,8 +297,6 @@ class _Model:
         f, gap = self.contact_force(np.asarray(displacement), np.asarray(velocity))
         if -gap > self.max_pen[0]:
             self.max_pen[0] = -gap
-            if -gap > self.abort_penetration:  # hopeless: stop the solver instead of shrinking steps
-                raise RuntimeError(f"penetration {-gap * 1e3:.3g} mm: the motion cannot be resolved")
         return list(-f)  # the connector applies -f to its second marker (the rod point)
 
     def _settings(self):
@@ -419,22 +441,16 @@ class ExudynBackend(RodBackend):
         q, v = m.read()
         if ok and not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             ok, reason = False, "exudyn: non-finite coordinates"
-        pen_mm = float(m.max_pen[0]) * 1e3
+        trial_pen_mm = float(m.max_pen[0]) * 1e3  # over every Newton trial, not only the solution
+        pen_mm = max(0.0, -m.min_gap(q)) * 1e3 if ok else trial_pen_mm
         if ok and pen_mm > self.options.max_penetration_mm:
             ok, reason = False, (f"exudyn: penetration {pen_mm:.3g} mm exceeds max_penetration_mm="
                                  f"{self.options.max_penetration_mm} (contact cannot resolve the motion)")
         if not ok:
             return state, StepInfo(False, substeps=steps, reason=reason)
         force, count, gmin = np.zeros(3), 0, math.inf
-        pos, vel = m.positions(q), m.positions(v) - m.ref_points
-        pts, vels = list(pos), list(vel)
-        if self.options.midpoints:
-            pts += list(0.5 * (pos[1:] + pos[:-1]))
-            vels += list(0.5 * (vel[1:] + vel[:-1]))
-        for e, xl in m.edge_points(pos):
-            w = xl / float(m.s[e + 1] - m.s[e]) + 0.5
-            pts.append((1 - w) * pos[e] + w * pos[e + 1])
-            vels.append((1 - w) * vel[e] + w * vel[e + 1])
+        pts, vels = m.contact_points(q, v)
+        pos = m.positions(q)
         for p, pv in zip(pts, vels, strict=True):
             f, gap = m.contact_force(p, pv)
             gmin = min(gmin, gap)
@@ -445,7 +461,8 @@ class ExudynBackend(RodBackend):
         new = ExudynState(state.time + dt, state.key, q, v, c1, R1, dict(state.meta))
         info = StepInfo(True, substeps=steps, contact_force_n=force, contact_count=count,
                         min_gap_mm=gmin * 1e3,
-                        extras={"max_penetration_mm": pen_mm, "wall_s": time.perf_counter() - t0,
+                        extras={"max_penetration_mm": pen_mm, "max_trial_penetration_mm": trial_pen_mm,
+                                "wall_s": time.perf_counter() - t0,
                                 "max_bending_strain": strain,
                                 "beyond_yield": strain > m.material.yield_strain})
         return new, info

@@ -59,8 +59,8 @@ def test_statics_tip_moment_rotation(backend):
 def test_wall_contact_agrees_with_mujoco(backend):
     """A tilted rod sliding along the bore: the lateral force and Coulomb ratio of MuJoCo.
 
-    The lateral force depends on the contact compliance: the imposed interference is ~0.1 mm and
-    Exudyn's penalty (1e5 N/m) takes ~50 µm of it, MuJoCo's soft constraint ~10 µm; measured 12 %.
+    The lateral force depends on the contact compliance (the imposed interference is ~0.1 mm): with a
+    1e5 N/m penalty Exudyn read 12 % less than MuJoCo; at the default 1e6 N/m, 0.8 %.
     """
     from rodforesight.backends.mujoco.backend import MujocoBackend
 
@@ -74,9 +74,9 @@ def test_wall_contact_agrees_with_mujoco(backend):
         out[b.name] = (b.geometry(s).g, info.contact_force_n)
     (ge, fe), (gm, fm) = out["exudyn"], out["mujoco"]
     ne, nm = np.hypot(fe[0], fe[2]), np.hypot(fm[0], fm[2])
-    assert ne == pytest.approx(nm, rel=0.15)
+    assert ne == pytest.approx(nm, rel=0.03)
     assert -fe[1] / ne == pytest.approx(backend.task.contact.mu_dynamic, rel=0.03)
-    assert np.abs(ge[:2] - gm[:2]).max() < 0.06  # tip x, z (mm): measured 36 µm, the compliance gap
+    assert np.abs(ge[:2] - gm[:2]).max() < 0.02  # tip x, z (mm): measured 5 µm
 
 
 def test_options_are_validated():
