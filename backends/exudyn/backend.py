@@ -8,10 +8,11 @@ have all six coordinates prescribed by coordinate constraints whose offsets foll
 Contact: penalty springs between the ground and rod points (nodes, element midpoints, and one point
 per element that slides to where the element crosses the entry plane, for the entry edge), a Python
 user function of the point's position and velocity giving the normal force against the holder surface
-(face, entry edge, bore, bottom) and regularised Coulomb friction (dynamic coefficient, viscous below
-``friction_velocity``). Why: GeneralContact was 100× slower than real time here and does not finish with
-friction on these beams; the user-function connectors are differentiated numerically by Exudyn, so
-Newton keeps converging. Cost: one Python call per contact point per residual evaluation.
+(face, entry edge, bore, bottom): 1e6 N/m with a C1 quadratic onset over 5 µm and damping that fades in
+with it, and regularised Coulomb friction (dynamic coefficient, viscous below ``friction_velocity``).
+Why: GeneralContact was 100× slower than real time here and does not finish with friction on these
+beams; user-function connectors are differentiated numerically by Exudyn, so Newton keeps converging.
+Cost: ~60 Python calls per residual evaluation (about 0.4× real time in contact on 2 cores).
 No plasticity, no barrier contact.
 """
 
