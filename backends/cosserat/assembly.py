@@ -52,15 +52,10 @@ class History:
         )
 
 
-def _project_psd(H: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Symmetric 3×3 matrices [..., 3, 3] with negative eigenvalues set to zero (only where ``mask``)."""
-    if not np.any(mask):
-        return H
-    out = H.copy()
-    Hm = 0.5 * (H[mask] + np.swapaxes(H[mask], -1, -2))
-    w, V = np.linalg.eigh(Hm)
-    out[mask] = np.einsum("...ij,...j,...kj->...ik", V, np.maximum(w, 0.0), V)
-    return out
+def _nsd_part(H: np.ndarray) -> np.ndarray:
+    """The negative semidefinite part of symmetric 3×3 matrices [..., 3, 3] (positive eigenvalues dropped)."""
+    w, V = np.linalg.eigh(0.5 * (H + np.swapaxes(H, -1, -2)))
+    return np.einsum("...ij,...j,...kj->...ik", V, np.minimum(w, 0.0), V)
 
 
 class RodModel:
@@ -117,9 +112,10 @@ class RodModel:
         self.sample_u, self.sample_valid = u, valid
         self.S = int(valid.sum()) + self.E  # node samples, then one entry-edge point per element
         self.dofs = 6 * self.n
-        # IPC-style projected Newton: each contact point's 3×3 Hessian is clamped to its PSD part, so a
-        # rod pressed on the convex entry edge (negative tangential stiffness −F/(r + g)) cannot make the
-        # Newton matrix indefinite; exact when False (used by the consistency tests)
+        # IPC-style projected Newton: in each contact point's barrier Hessian E''nnᵀ + E'∇²g only the
+        # negative semidefinite part of ∇²g is kept (E' ≤ 0, E'' ≥ 0), so a rod pressed on the convex
+        # entry edge (tangential stiffness −F/(r + g)) cannot make the Newton matrix indefinite; exact
+        # when False (used by the consistency tests)
         self.project_contact_hessian = True
         self.use_numba = True  # compiled element kernel (kernels.py); False: the numpy reference
 
@@ -335,7 +331,7 @@ class RodModel:
                 p,
                 g,
                 nrm,
-                Hg,
+                _nsd_part(np.where(np.isfinite(Hg), Hg, 0.0)) if self.project_contact_hessian else Hg,
                 anchors,
                 hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag),
                 hist.slipping,
@@ -367,8 +363,6 @@ class RodModel:
             F[:, 1:, :3] -= ue[..., None] * fe_c
             if tangent:
                 hc = np.where(np.isfinite(hc), hc, 0.0)
-                if self.project_contact_hessian:
-                    hc = _project_psd(hc, np.abs(hc).max((-1, -2)) > 0)
                 hs = self._scatter_samples(hc[:, :Sg])
                 uu = self.sample_u[None, :, :, None, None]
                 Kc = np.zeros((b, self.E, 12, 12))

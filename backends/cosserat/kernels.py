@@ -319,7 +319,9 @@ def _edge_gap(p, Rh, r):
     H = -_outer(nq, nq) - (Rh / max(rho, 1e-9)) * _outer(ephi, ephi)
     for i in range(3):
         H[i, i] += 1.0
-    return dq - r, nq, H / dq
+    # Hessian = (t tᵀ + (1 − R/ρ) e_φ e_φᵀ)/|q|; its negative semidefinite part (see _point)
+    Hn = (min(0.0, 1.0 - Rh / max(rho, 1e-9)) / dq) * _outer(ephi, ephi)
+    return dq - r, nq, H / dq, Hn
 
 
 @njit(cache=True)
@@ -337,18 +339,18 @@ def _surface_gap(p, Rh, depth, hw, r):
         if gb <= gd:
             n = -er
             H = -_outer(ephi, ephi) / max(rho, 1e-9)
-            return gb - r, n, H
+            return gb - r, n, H, H
         n[1] = -1.0
-        return gd - r, n, H
+        return gd - r, n, H, H
     if inside_r and front:
         return _edge_gap(p, Rh, r)
     if in_block and front:
         n[1] = -1.0
-        return -y - r, n, H
+        return -y - r, n, H, H
     if in_block:
         n[1] = -1.0
-        return -min(rho - Rh, y) - 1e-9 - r, n, H
-    return np.inf, n, H
+        return -min(rho - Rh, y) - 1e-9 - r, n, H, H
+    return np.inf, n, H, H
 
 
 @njit(cache=True)
@@ -397,8 +399,12 @@ def _psd(H):
 
 
 @njit(cache=True)
-def _point(p, pn, stretch, nl, slipping, g, n, Hg, k, ghat, kt, mus, mud, friction, project):
-    """Force, Hessian, energy, normal force, sliding flag, barrier slope and anchor of one contact point."""
+def _point(p, pn, stretch, nl, slipping, g, n, Hg, k, ghat, kt, mus, mud, friction):
+    """Force, Hessian, energy, normal force, sliding flag, barrier slope and anchor of one contact point.
+
+    ``Hg`` is the gap Hessian used in the Newton matrix: its negative semidefinite part when contact
+    Hessians are projected (E' ≤ 0 and E'' ≥ 0, so the barrier Hessian is then positive semidefinite).
+    """
     e, d1, d2 = _barrier(g, k, ghat)
     f = -d1 * n
     H = d2 * _outer(n, n) + d1 * Hg
@@ -424,14 +430,6 @@ def _point(p, pn, stretch, nl, slipping, g, n, Hg, k, ghat, kt, mus, mud, fricti
             f = f - mu * nl * dh
             H = H + (mu * nl / max(dn, 1e-30)) * (P - _outer(dh, dh))
             e += mu * nl * dn - 0.5 * (mu * nl) ** 2 / kt
-    if project:
-        nz = False
-        for i in range(3):
-            for j in range(3):
-                if H[i, j] != 0.0:
-                    nz = True
-        if nz:
-            H = _psd(H)
     return f, H, e, -d1, sliding, d1, anchor
 
 
@@ -468,13 +466,13 @@ def contact(
                 u = 0.0 if s < ne else 1.0
                 p = x[ib, s].copy()
                 pn = xn[ib, s].copy()
-                g, nv, Hg = _surface_gap(p, Rh, depth, hw, r)
+                g, nv, Hg, Hn = _surface_gap(p, Rh, depth, hw, r)
             else:
                 e = s - n
                 u = _edge_closest(x[ib, e], x[ib, e + 1], Rh)
                 p = (1 - u) * x[ib, e] + u * x[ib, e + 1]
                 pn = (1 - u) * xn[ib, e] + u * xn[ib, e + 1]
-                g, nv, Hg = _edge_gap(p, Rh, r)
+                g, nv, Hg, Hn = _edge_gap(p, Rh, r)
             free = not (fixed[ib, e] and fixed[ib, e + 1])
             p_out[ib, s] = p
             n_out[ib, s] = nv
@@ -499,14 +497,13 @@ def contact(
                 slipping[ib, s],
                 g,
                 nv,
-                Hg,
+                Hn if project else Hg,
                 k,
                 ghat,
                 kt,
                 mus,
                 mud,
                 friction,
-                project,
             )
             a_out[ib, s] = anchor
             energy[ib] += en
