@@ -137,7 +137,7 @@ def newton(
             else "non-finite residual at the start of the step"
         )
     norm = np.abs(_scaled(res, ell)).max(-1)
-    tol = tol + 1e-10 * info["force_scale"]  # round-off floor of large internal forces
+    tol = tol + 1e-9 * info["force_scale"]  # round-off floor of large internal (and barrier) forces
     moving = x_target is not None
     fixed = loads.fixed
     band_pending = _band_error(x, R, fixed, x_target, R_target) > 1e-13 if moving else np.zeros(b, bool)
@@ -230,8 +230,10 @@ def newton(
             x[i], R[i] = xt, Rt
             norm[i] = nt
             step = np.abs(dq[k]).max(0)
-            small = a * max(step[:3].max() / model.length, step[3:].max()) < 1e-13
-            if not band_pending[i] and (nt <= tol[i] or (small and nt <= 1e3 * tol[i])):
+            # converged: residual below tolerance, or a vanishing update with a residual that is still tiny
+            # (1e4 × tol, i.e. ~1e-3 N) where barrier conditioning stops the residual from falling further
+            small = a * max(step[:3].max() / model.length, step[3:].max()) < 1e-10
+            if not band_pending[i] and (nt <= tol[i] or (small and nt <= 1e4 * tol[i])):
                 conv[i] = True
     # diagnostics (contact forces, gaps, trial plastic strains) of the final configurations
     _, _, last_info = model.evaluate(x, R, hist, loads, dt, tangent=False)

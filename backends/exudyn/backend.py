@@ -49,8 +49,13 @@ class ExudynOptions:
     midpoints: bool = True  # contact points at element midpoints as well as nodes
     max_penetration_mm: float = 0.5
     beam_damping: float = 1e-4  # stiffness-proportional section damping (s)
+    require: tuple[str, ...] = ()  # capabilities the run needs; a missing one raises CapabilityError
 
     def __post_init__(self) -> None:
+        known = {f.name for f in fields(Capabilities)}
+        for cap in self.require:
+            if cap not in known:
+                raise ValueError(f"exudyn.require has {cap!r}; allowed: {', '.join(sorted(known))}")
         if not (0 < self.step_size <= 0.05):
             raise ValueError(f"exudyn.step_size={self.step_size!r} must lie in (0, 0.05] s")
         if not (0 <= self.spectral_radius <= 1):
@@ -69,7 +74,10 @@ class ExudynOptions:
         unknown = sorted(set(options) - allowed)
         if unknown:
             raise ValueError(f"unknown exudyn option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
-        return cls(**options)
+        opts = dict(options)
+        if "require" in opts:
+            opts["require"] = tuple(str(v) for v in opts["require"])
+        return cls(**opts)
 
 
 @dataclass(frozen=True)
@@ -385,6 +393,7 @@ class ExudynBackend(RodBackend):
     def __init__(self, task: TaskSpec | None = None, **options: Any) -> None:
         super().__init__(task)
         self.options = ExudynOptions.from_options(options)
+        self.capabilities.require(self.name, **{k: True for k in self.options.require})
         self._models: dict[ModelKey, _Model] = {}
 
     def _model(self, key: ModelKey) -> _Model:

@@ -41,8 +41,13 @@ class MujocoOptions:
     bore_segments: int = 24
     statics_tolerance: float = 1e-10  # max |qvel| (m/s) at which a static solve counts as settled
     statics_max_steps: int = 40000
+    require: tuple[str, ...] = ()  # capabilities the run needs; a missing one raises CapabilityError
 
     def __post_init__(self) -> None:
+        known = {f.name for f in fields(Capabilities)}
+        for cap in self.require:
+            if cap not in known:
+                raise ValueError(f"mujoco.require has {cap!r}; allowed: {', '.join(sorted(known))}")
         if not (0 < self.timestep <= 5e-3):
             raise ValueError(f"mujoco.timestep={self.timestep!r} must lie in (0, 5e-3] s")
         if self.solref_timeconst < 2 * self.timestep:
@@ -64,6 +69,8 @@ class MujocoOptions:
         if unknown:
             raise ValueError(f"unknown mujoco option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
         opts = dict(options)
+        if "require" in opts:
+            opts["require"] = tuple(str(v) for v in opts["require"])
         if "solimp" in opts:
             opts["solimp"] = tuple(float(v) for v in opts["solimp"])
         return cls(**opts)
@@ -102,6 +109,7 @@ class MujocoBackend(RodBackend):
     def __init__(self, task: TaskSpec | None = None, **options: Any) -> None:
         super().__init__(task)
         self.options = MujocoOptions.from_options(options)
+        self.capabilities.require(self.name, **{k: True for k in self.options.require})
         _install_warning_hook()
         self._models: dict[ModelKey, BuiltModel] = {}
 

@@ -84,3 +84,15 @@ def test_options_are_validated():
         ExudynOptions(spectral_radius=2.0)
     with pytest.raises(ValueError, match="unknown exudyn option 'h'"):
         ExudynOptions.from_options({"h": 1e-3})
+
+
+def test_a_run_requiring_plasticity_gets_capability_error():
+    from rodforesight.core.backend import CapabilityError
+    from rodforesight.core.registry import get_registry
+
+    with pytest.raises(CapabilityError, match="plasticity"):
+        get_registry().create("backends", "exudyn", require=["plasticity"])
+    with pytest.raises(CapabilityError, match="barrier_contact"):
+        ExudynBackend(require=["barrier_contact"])
+    with pytest.raises(ValueError, match="exudyn.require"):
+        ExudynOptions(require=("elasticity",))

@@ -98,3 +98,14 @@ def test_peak_bending_strain_of_an_arc():
     ang = np.linspace(0.0, 100.0 / rho, 21)
     pts = np.stack([rho * (1 - np.cos(ang)), rho * np.sin(ang), 0 * ang], 1)
     assert peak_bending_strain(pts, 2.0) == pytest.approx(2.0 / rho, rel=1e-3)
+
+
+def test_a_run_requiring_plasticity_gets_capability_error():
+    from rodforesight.core.backend import CapabilityError
+    from rodforesight.core.registry import get_registry
+
+    with pytest.raises(CapabilityError, match="plasticity"):
+        get_registry().create("backends", "mujoco", require=["plasticity"])
+    with pytest.raises(ValueError, match="mujoco.require"):
+        MujocoOptions(require=("elasticity",))
+    assert MujocoBackend(require=["statics", "friction"]).options.require == ("statics", "friction")
