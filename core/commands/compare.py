@@ -42,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target-depth-mm", type=float, default=17.0, help="stop pushing at this depth")
     p.add_argument("--misalign-mm", type=float, default=0.3, help="radial offset left at the hand-off")
     p.add_argument("--misalign-deg", type=float, default=1.5, help="tilt (θx) left at the hand-off")
+    p.add_argument("--contact-gap-mm", type=float, default=0.02,
+                   help="geometric contact: holder gap at or below this (the same for every backend)")
     p.add_argument("--tolerance-mm", type=float, default=0.05,
                    help="stated pre-contact agreement tolerance on the tip trajectory")
     add_case_args(p)
@@ -82,6 +84,35 @@ def plan_actions(case: InsertionCase, length_mm: float, band_centre_mm: float, m
     return np.asarray(actions)
 
 
+# -- a backend-independent contact measure ---------------------------------------------------------------
+def holder_gap_mm(centreline_mm: np.ndarray, radius_mm: float, hole_radius_mm: float, depth_mm: float,
+                  half_width_mm: float, resample_mm: float = 0.1) -> float:
+    """Smallest surface gap between the rod (its centreline swept by the radius) and the holder.
+
+    The centreline is resampled every ``resample_mm`` so that the entry edge is not missed between
+    nodes; negative means penetration. The same geometry judges every backend.
+    """
+    c = np.asarray(centreline_mm, dtype=float)
+    seg = np.diff(c, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / resample_mm).astype(int))
+    pts = np.concatenate([c[i] + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * seg[i]
+                          for i, k in enumerate(n)] + [c[-1:]])
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    rho = np.hypot(x, z)
+    R = hole_radius_mm
+    near = (np.abs(x) <= half_width_mm) & (np.abs(z) <= half_width_mm)
+    d = np.full(len(pts), np.inf)
+    front = near & (y <= 0)
+    d[front & (rho >= R)] = -y[front & (rho >= R)]
+    edge = front & (rho < R)
+    d[edge] = np.hypot(R - rho[edge], y[edge])
+    bore = near & (y > 0) & (y < depth_mm) & (rho < R)
+    d[bore] = np.minimum(R - rho[bore], depth_mm - y[bore])
+    solid = near & (y > 0) & ~bore
+    d[solid] = -np.minimum(y[solid], np.where(y[solid] < depth_mm, rho[solid] - R, y[solid] - depth_mm))
+    return float(d.min() - radius_mm)
+
+
 # -- running ---------------------------------------------------------------------------------------------
 @dataclass
 class Rollout:
@@ -92,15 +123,21 @@ class Rollout:
     tip: np.ndarray  # [T+1, 3]
     time_s: np.ndarray
     contact: np.ndarray  # [T] bool, backend-reported contact after each step
+    gap_mm: np.ndarray  # [T+1] holder gap from the centreline, the same measure for every backend
     wall_s: float
     failure: str | None
 
 
-def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float) -> Rollout:
+def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float, hole: Any) -> Rollout:
     """Step the whole action sequence; a nonconverged step ends the rollout (and is recorded)."""
     state = backend.reset(case)
     geo = backend.geometry(state)
-    gs, tips, ts, contact = [geo.g], [geo.tip], [0.0], []
+    R = 0.5 * case.diameter_mm + hole.clearance_mm
+
+    def gap(g) -> float:
+        return holder_gap_mm(g.centreline, g.radius_mm, R, hole.depth_mm, hole.holder_half_width_mm)
+
+    gs, tips, ts, contact, gaps = [geo.g], [geo.tip], [0.0], [], [gap(geo)]
     failure = None
     t0 = time.perf_counter()
     for k, a in enumerate(actions):
@@ -113,8 +150,10 @@ def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float) -
         tips.append(geo.tip)
         ts.append(state.time)
         contact.append(info.contact_count > 0)
+        gaps.append(gap(geo))
+    wall = time.perf_counter() - t0  # includes the (small) gap evaluation of every state
     return Rollout(backend.name, np.asarray(gs), np.asarray(tips), np.asarray(ts), np.asarray(contact, bool),
-                   time.perf_counter() - t0, failure)
+                   np.asarray(gaps), wall, failure)
 
 
 def statics_rows(backend: Any) -> list[dict[str, Any]]:
@@ -211,7 +250,7 @@ def write_plots(out: Path, case_id: str, rolls: list[Rollout], ref: Rollout) -> 
     return files
 
 
-def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float) -> str:
+def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float, gap_mm: float) -> str:
     """The report's tables."""
     lines = ["# Backend comparison", "", "## Statics: tip deflection vs F L³/(3 E I), free length 90 mm", ""]
     names = list(statics)
@@ -224,9 +263,10 @@ def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float)
     for cid, c in cases.items():
         lines += ["", f"## Insertion, case {cid} (reference: {c['reference']}, {c['steps']} actions)", ""]
         lines.append("| backend | statics max abs err (%) | tip dev. pre-contact (mm) | tip dev. post-contact "
-                     "max / final (mm) | contact onset (s) | final depth (mm) | final radial (mm) | "
-                     "final tilt (°) | wall (s) | real-time factor | failure |")
-        lines.append("|---" * 11 + "|")
+                     "max / final (mm) | contact onset, reported / geometric (s) | min gap (mm) | "
+                     "final depth (mm) | final radial (mm) | final tilt (°) | wall (s) | real-time factor | "
+                     "failure |")
+        lines.append("|---" * 12 + "|")
         for b, row in c["backends"].items():
             errs = [abs(r["error_pct"]) for r in statics.get(b, []) if "error_pct" in r]
             dev = row["deviation"]
@@ -234,10 +274,15 @@ def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float)
                     if dev["post_contact_max_mm"] is not None else "–")
             lines.append(
                 f"| {b} | {_fmt(max(errs) if errs else None)} | {_fmt(dev['pre_contact_max_mm'], '.4f')} | "
-                f"{post} | {_fmt(row['contact_onset_s'], '.2f')} | {_fmt(row['final_depth_mm'], '.2f')} | "
+                f"{post} | {_fmt(row['contact_onset_s'], '.2f')} / {_fmt(row['geometric_onset_s'], '.2f')} | "
+                f"{_fmt(row['min_gap_mm'], '.4f')} | {_fmt(row['final_depth_mm'], '.2f')} | "
                 f"{_fmt(row['final_radial_mm'])} | {_fmt(row['final_tilt_deg'])} | {row['wall_s']:.2f} | "
                 f"{_fmt(row['real_time_factor'], '.2f')} | {row['failure'] or ''} |"
             )
+        lines.append("")
+        lines.append("Reported onset: the backend's own contact flag (a barrier reports contact within its "
+                     "activation distance); geometric onset: the holder gap of the centreline, swept by the "
+                     f"radius, first at or below {gap_mm} mm, judged identically for every backend.")
         lines.append("")
         lines.append(f"Pre-contact tolerance {tol} mm: " + ", ".join(
             f"{b} {'within' if (r['deviation']['pre_contact_max_mm'] or 0.0) <= tol else 'OUTSIDE'}"
@@ -273,15 +318,19 @@ def run(args: argparse.Namespace) -> int:
         t = task.with_diameter(case.diameter_mm)
         actions = plan_actions(case, t.rod.length_mm, t.grasp.centre(case.grasp, t.rod), args.misalign_mm,
                                args.misalign_deg, args.max_steps, args.target_depth_mm)
-        rolls = {n: rollout(b, case, actions, dt) for n, b in backends.items()}
+        rolls = {n: rollout(b, case, actions, dt, t.hole) for n, b in backends.items()}
         ref = rolls[ref_name]
         rows = {}
         for n, r in rolls.items():
             k = onset_index(r)
             sim_t = float(r.time_s[-1])
+            touch = np.flatnonzero(r.gap_mm <= args.contact_gap_mm)
             rows[n] = {
                 "deviation": deviations(r, ref),
                 "contact_onset_s": float(r.time_s[k]) if k is not None else None,
+                "geometric_onset_s": float(r.time_s[touch[0]]) if len(touch) else None,
+                "final_gap_mm": float(r.gap_mm[-1]),
+                "min_gap_mm": float(r.gap_mm.min()),
                 "final_depth_mm": float(r.g[-1, 2]),
                 "final_radial_mm": float(radial_error(r.g[-1])),
                 "final_tilt_deg": float(tilt_error(r.g[-1])),
@@ -294,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
         results["cases"][case.id] = {"reference": ref_name, "steps": len(actions), "backends": rows,
                                      "plots": plots, "actions": actions.tolist()}
     tables = {cid: {k: v for k, v in c.items()} for cid, c in results["cases"].items()}
-    (out / "report.md").write_text(markdown(statics, tables, args.tolerance_mm))
+    (out / "report.md").write_text(markdown(statics, tables, args.tolerance_mm, args.contact_gap_mm))
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     write_run_manifest(out, cfg, "compare", backends=names, reference=ref_name, cases=[c.id for c in cases],
                        describe={n: b.describe() for n, b in backends.items()})

@@ -51,3 +51,20 @@ def test_compare_rejects_unknown_reference(tmp_path):
     with pytest.raises(SystemExit):
         main(["compare", "--backends", "mujoco", "--out"])  # --out needs a value
     assert main(["compare", "--backends", "mujoco", "--reference", "exudyn", "--out", str(tmp_path)]) == 2
+
+
+def test_holder_gap_measures_face_edge_and_bore():
+    from rodforesight.core.commands.compare import holder_gap_mm
+
+    line = np.array([[0.0, -50.0, 0.0], [0.0, -5.0, 0.0]])
+    assert holder_gap_mm(line, 2.0, 2.5, 20.0, 20.0) == pytest.approx(np.hypot(2.5, 5.0) - 2.0, abs=1e-9)
+    inside = np.array([[0.3, -10.0, 0.0], [0.3, 10.0, 0.0]])
+    assert holder_gap_mm(inside, 2.0, 2.5, 20.0, 20.0) == pytest.approx(0.2, abs=1e-9)
+    # tilted across the entry edge: the gap between nodes 5 mm apart is found by resampling
+    tilted = np.array([[0.0, -2.5, -1.0], [0.0, 2.5, 0.0]])  # both nodes clear: gaps 0.92 and 0.5
+    y = -0.4 / 1.04  # the closest approach to the edge circle, from d/dy [(2 + 0.2 y)^2 + y^2] = 0
+    closest = np.hypot(2.0 + 0.2 * y, y) - 2.0
+    assert closest < 0
+    assert holder_gap_mm(tilted, 2.0, 2.5, 20.0, 20.0) == pytest.approx(closest, abs=2e-3)
+    on_face = np.array([[8.0, -20.0, 0.0], [8.0, -1.0, 0.0]])
+    assert holder_gap_mm(on_face, 2.0, 2.5, 20.0, 20.0) == pytest.approx(-1.0, abs=1e-9)
