@@ -169,14 +169,24 @@ class RodModel:
 
     # ------------------------------------------------------------------ full residual
     def evaluate(
-        self, x, R, hist: History, loads: Loads, dt: float | None, tangent: bool = True, fixed_columns: bool = False
+        self,
+        x,
+        R,
+        hist: History,
+        loads: Loads,
+        dt: float | None,
+        tangent: bool = True,
+        fixed_columns: bool = False,
+        project: bool | None = None,
     ):
         """Residual [b, dofs], band matrix [2·BW+1, b·dofs] (or None) and diagnostics of one iterate.
 
         ``dt`` None means statics (no inertia, no damping). Prescribed nodes get identity rows; their
         columns are zeroed too unless ``fixed_columns`` (needed when Newton moves them to a target).
+        ``project`` overrides ``project_contact_hessian`` for this call.
         """
         b = x.shape[0]
+        project = self.project_contact_hessian if project is None else project
         Ke_num = None
         if self.use_numba:
             sec, mt = self.section, self.material
@@ -287,7 +297,7 @@ class RodModel:
                 self.mu_s,
                 self.mu_d,
                 self.friction,
-                self.project_contact_hessian,
+                project,
                 tangent,
             )
             energy = energy + ec
@@ -331,7 +341,7 @@ class RodModel:
                 p,
                 g,
                 nrm,
-                _nsd_part(np.where(np.isfinite(Hg), Hg, 0.0)) if self.project_contact_hessian else Hg,
+                _nsd_part(np.where(np.isfinite(Hg), Hg, 0.0)) if project else Hg,
                 anchors,
                 hist.normal_lag if self.friction else np.zeros_like(hist.normal_lag),
                 hist.slipping,

@@ -26,6 +26,7 @@ class NewtonResult:
     iterations: np.ndarray  # [b] int
     reason: list[str | None]
     info: dict = field(default_factory=dict)
+    feasible_fraction: np.ndarray | None = None  # [b]: share of the prescribed motion that fitted, if < 1
 
 
 DEBUG = False
@@ -112,6 +113,7 @@ def newton(
     min_alpha: float = 1.0 / 256,
     x_target: np.ndarray | None = None,
     R_target: np.ndarray | None = None,
+    stop_on_partial: bool = False,
 ) -> NewtonResult:
     """Solve residual(x, R) = 0 for every member, starting from (x, R) (which must be feasible).
 
@@ -127,6 +129,7 @@ def newton(
     failed = np.zeros(b, bool)
     iters = np.zeros(b, int)
     reason: list[str | None] = [None] * b
+    frac = np.ones(b)
     res, _, info = model.evaluate(x, R, hist, loads, dt, tangent=False)
     bad0 = ~info["feasible"] | ~np.all(np.isfinite(res), -1)
     for i in np.nonzero(bad0)[0]:
@@ -148,7 +151,11 @@ def newton(
             break
         la = _take(loads, act)
         ha = hist.take(act)
-        ra, ab, inf_a = model.evaluate(x[act], R[act], ha, la, dt, tangent=True, fixed_columns=moving)
+        # projected (definite) contact Hessians far from the solution, exact ones close to it
+        near = bool(np.all(norm[act] < 1e-1)) and not np.any(band_pending[act])
+        ra, ab, inf_a = model.evaluate(
+            x[act], R[act], ha, la, dt, tangent=True, fixed_columns=moving, project=False if near else None
+        )
         e0 = inf_a["energy"]
         rhs = -ra.reshape(len(act), model.n, 6)
         if moving:
@@ -221,6 +228,13 @@ def newton(
                 reason[i] = f"line search found no feasible point (iteration {iters[i]})"
                 continue
             nt, a, xt, Rt = b_nt[k], b_alpha[k], b_x[k], b_R[k]
+            if moving and band_pending[i] and a < 1.0 and stop_on_partial:
+                # only part of the prescribed motion fits: ask the caller for a smaller substep instead of
+                # dragging the rest of the rod along from a configuration far from equilibrium
+                failed[i] = True
+                frac[i] = a
+                reason[i] = f"only {a:.3g} of the prescribed grasp motion is feasible in one substep"
+                continue
             if moving and band_pending[i] and a == 1.0:
                 xt[fixed[i]] = x_target[i][fixed[i]]
                 Rt[fixed[i]] = R_target[i][fixed[i]]
@@ -242,4 +256,4 @@ def newton(
             reason[i] = "the prescribed grasp motion could not be reached without penetrating the holder"
         if not conv[i] and reason[i] is None:
             reason[i] = f"Newton did not converge in {max_iter} iterations (residual {norm[i]:.3g} N)"
-    return NewtonResult(x, R, conv, iters, reason, last_info)
+    return NewtonResult(x, R, conv, iters, reason, last_info, frac)

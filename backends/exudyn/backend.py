@@ -469,7 +469,9 @@ class ExudynBackend(RodBackend):
                 count += 1
         strain = peak_bending_strain(pos * 1e3, 0.5 * state.key.diameter_mm)
         new = ExudynState(state.time + dt, state.key, q, v, c1, R1, dict(state.meta))
-        info = StepInfo(True, substeps=steps, contact_force_n=force, contact_count=count,
+        solver = m.mbs.sys.get("dynamicSolver")
+        newton = int(getattr(getattr(solver, "it", None), "newtonStepsCount", 0) or 0)
+        info = StepInfo(True, substeps=steps, newton_iterations=newton, contact_force_n=force, contact_count=count,
                         min_gap_mm=gmin * 1e3,
                         extras={"max_penetration_mm": pen_mm, "max_trial_penetration_mm": trial_pen_mm,
                                 "wall_s": time.perf_counter() - t0,

@@ -152,10 +152,12 @@ class MujocoBackend(RodBackend):
         bm.set_state(state.physics)
         n = max(1, int(round(dt / m.opt.timestep)))
         max_pen = 0.0
+        iters = 0
         rate = a / (n * m.opt.timestep)  # per second
         for k in range(n):
             self._set_gripper(bm, state.gripper.moved(a, k / n), rate, 1.0)
             mujoco.mj_step(m, d)
+            iters += int(d.solver_niter[0])
             if d.ncon:
                 dist = d.contact.dist[: d.ncon]
                 max_pen = max(max_pen, float(-dist.min()) * 1e3)
@@ -165,6 +167,7 @@ class MujocoBackend(RodBackend):
                     return state, StepInfo(False, substeps=k + 1, reason=bad)
         self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6), 1.0)
         info = self._contact_info(bm, n, max_pen)
+        info.newton_iterations = iters  # constraint-solver iterations summed over the substeps
         mujoco.mj_kinematics(m, d)
         if hasattr(mujoco, "mj_flex"):
             mujoco.mj_flex(m, d)
