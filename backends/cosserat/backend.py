@@ -203,11 +203,10 @@ class CosseratBackend(RodBackend):
         last = None
         while frac_done < 1.0 - 1e-12:
             h = min(h, 1.0 - frac_done)
-            at_min = h <= min_h * (1 + 1e-9)
-            out = self._substep_batch(model, [cur], a[None], frac_done, frac_done + h, dt * h, not at_min)
+            out = self._substep_batch(model, [cur], a[None], frac_done, frac_done + h, dt * h)
             iters += out[0][2]
             if out[0][0] is None:
-                if at_min:
+                if h <= min_h * (1 + 1e-9):
                     return state, StepInfo(
                         False,
                         subs,
@@ -215,8 +214,7 @@ class CosseratBackend(RodBackend):
                         reason=f"{out[0][1]} (after {halvings} step reductions, substep {h * dt:.3g} s)",
                         extras={"halvings": halvings},
                     )
-                # step reduction: halve, or shrink to the part of the motion that fitted
-                h = max(min_h, h * min(0.5, 0.9 * out[0][3]))
+                h *= 0.5
                 halvings += 1
                 continue
             cur, last = out[0][0], out[0][1]
@@ -258,7 +256,7 @@ class CosseratBackend(RodBackend):
                     dt / base,
                 )
                 keep = []
-                for j, (new, last, it, _) in zip(alive, out, strict=True):
+                for j, (new, last, it) in zip(alive, out, strict=True):
                     iters[j] += it
                     if new is None:
                         continue
@@ -282,13 +280,10 @@ class CosseratBackend(RodBackend):
         f0: float,
         f1: float,
         h: float,
-        stop_on_partial: bool = True,
     ):
         """Advance each state over the action fraction [f0, f1] in one backward-Euler substep of h seconds.
 
-        Returns per member (new state or None, diagnostics or reason, Newton iterations, the feasible
-        fraction of the grasp motion when only part of it fitted). With ``stop_on_partial`` a member
-        whose band motion does not fit in one go fails at once, so the caller can reduce the step.
+        Returns per member (new state or None, diagnostics or reason, Newton iterations).
         """
         hist = _stack(states)
         b = len(states)
@@ -333,7 +328,6 @@ class CosseratBackend(RodBackend):
             self.options.force_tol_n,
             x_target=xr,
             R_target=Rr,
-            stop_on_partial=stop_on_partial,
         )
         res = []
         for i, s in enumerate(states):
@@ -341,11 +335,11 @@ class CosseratBackend(RodBackend):
                 reason = out.reason[i]
                 if reason and "initial configuration penetrates" in reason:
                     reason = "the gripper drives the rod into the holder (grasp band or its element penetrates)"
-                res.append((None, reason, int(out.iterations[i]), float(out.feasible_fraction[i])))
+                res.append((None, reason, int(out.iterations[i])))
                 continue
             x, R = out.x[i], out.R[i]
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(R))):
-                res.append((None, "non-finite configuration", int(out.iterations[i]), 1.0))
+                res.append((None, "non-finite configuration", int(out.iterations[i])))
                 continue
             n = s.copy()
             n.v = (x - s.x) / h
@@ -373,7 +367,7 @@ class CosseratBackend(RodBackend):
                 for k, v in out.info.items()
                 if k in ("min_gap", "contact_force", "contact_count", "fn", "sliding")
             }
-            res.append((n, diag, int(out.iterations[i]), 1.0))
+            res.append((n, diag, int(out.iterations[i])))
         return res
 
     def _info(self, ok: bool, subs: int, iters: int, last: dict | None, halvings: int) -> StepInfo:

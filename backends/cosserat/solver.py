@@ -26,7 +26,6 @@ class NewtonResult:
     iterations: np.ndarray  # [b] int
     reason: list[str | None]
     info: dict = field(default_factory=dict)
-    feasible_fraction: np.ndarray | None = None  # [b]: share of the prescribed motion that fitted, if < 1
 
 
 DEBUG = False
@@ -113,7 +112,6 @@ def newton(
     min_alpha: float = 1.0 / 256,
     x_target: np.ndarray | None = None,
     R_target: np.ndarray | None = None,
-    stop_on_partial: bool = False,
 ) -> NewtonResult:
     """Solve residual(x, R) = 0 for every member, starting from (x, R) (which must be feasible).
 
@@ -129,7 +127,6 @@ def newton(
     failed = np.zeros(b, bool)
     iters = np.zeros(b, int)
     reason: list[str | None] = [None] * b
-    frac = np.ones(b)
     res, _, info = model.evaluate(x, R, hist, loads, dt, tangent=False)
     bad0 = ~info["feasible"] | ~np.all(np.isfinite(res), -1)
     for i in np.nonzero(bad0)[0]:
@@ -140,7 +137,7 @@ def newton(
             else "non-finite residual at the start of the step"
         )
     norm = np.abs(_scaled(res, ell)).max(-1)
-    tol = tol + 1e-9 * info["force_scale"]  # round-off floor of large internal (and barrier) forces
+    tol = tol + 1e-8 * info["force_scale"]  # relative to the largest element force (round-off floor)
     moving = x_target is not None
     fixed = loads.fixed
     band_pending = _band_error(x, R, fixed, x_target, R_target) > 1e-13 if moving else np.zeros(b, bool)
@@ -228,13 +225,6 @@ def newton(
                 reason[i] = f"line search found no feasible point (iteration {iters[i]})"
                 continue
             nt, a, xt, Rt = b_nt[k], b_alpha[k], b_x[k], b_R[k]
-            if moving and band_pending[i] and a < 1.0 and stop_on_partial:
-                # only part of the prescribed motion fits: ask the caller for a smaller substep instead of
-                # dragging the rest of the rod along from a configuration far from equilibrium
-                failed[i] = True
-                frac[i] = a
-                reason[i] = f"only {a:.3g} of the prescribed grasp motion is feasible in one substep"
-                continue
             if moving and band_pending[i] and a == 1.0:
                 xt[fixed[i]] = x_target[i][fixed[i]]
                 Rt[fixed[i]] = R_target[i][fixed[i]]
@@ -256,4 +246,4 @@ def newton(
             reason[i] = "the prescribed grasp motion could not be reached without penetrating the holder"
         if not conv[i] and reason[i] is None:
             reason[i] = f"Newton did not converge in {max_iter} iterations (residual {norm[i]:.3g} N)"
-    return NewtonResult(x, R, conv, iters, reason, last_info, frac)
+    return NewtonResult(x, R, conv, iters, reason, last_info)
