@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rodforesight.backends.cosserat.backend import CosseratBackend, CosseratState
+from rodforesight.backends.cosserat.backend import CosseratBackend
 from rodforesight.core.cases import InsertionCase
 from rodforesight.core.registry import get_registry
 from rodforesight.core.task import TaskSpec
@@ -129,12 +129,28 @@ def test_driving_into_the_holder_face_at_maximum_stage1_speed_ends_finite():
     assert failed or be.geometry(s).g[2] < 0  # recorded failure, or the tip held in front of the face
 
 
-def test_plastic_strain_is_committed_and_survives():
-    be = CosseratBackend(contact=False, gravity=False)
-    s = be.reset(case((0.0, 0.0, -60.0, 0.0, 0.0), grasp=0, material="pa66"))
-    assert isinstance(s, CosseratState)
-    # bend hard by rotating the gripper, then come back
-    for _ in range(8):
-        s, info = be.step(s, np.array([0.0, 0.0, 0.0, 5.0, 0.0, 0.0]))
+def test_plastic_strain_is_committed_and_survives_unloading():
+    """Bend a steel rod past yield against the bore, take the load off: it stays bent."""
+    be = CosseratBackend()
+    s = be.reset(case((0.0, 0.0, -3.0, 0.0, 0.0), grasp=0))
+    for _ in range(40):  # 7 mm into the hole
+        s, info = be.step(s, np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0]))
         assert info.converged
-    assert np.abs(s.eps_p).max() == 0.0  # rigid rotation of a free rod: no strain at all
+    assert np.abs(s.eps_p).max() == 0.0
+    for _ in range(8):  # gripper 4 mm sideways: the tip is held by the bore, the rod yields near the grasp
+        s, info = be.step(s, np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        assert info.converged, info.reason
+    eps_loaded = np.abs(s.eps_p).max()
+    assert eps_loaded > 1e-3
+    for _ in range(8):  # back, and out of the hole: no contact, no load but gravity
+        s, info = be.step(s, np.array([-0.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        assert info.converged, info.reason
+    for _ in range(12):
+        s, info = be.step(s, np.array([0.0, -1.0, 0.0, 0.0, 0.0, 0.0]))
+        assert info.converged, info.reason
+    assert info.contact_count == 0
+    assert np.abs(s.eps_p).max() > 0.5 * eps_loaded  # the plastic strain stays in the state
+    g = be.geometry(s).g
+    assert g[0] < -0.5 and abs(g[4]) > 0.3  # residual bend: the tip no longer lies on the gripper's line
+    copy = s.copy()
+    assert np.array_equal(copy.eps_p, s.eps_p) and copy.eps_p is not s.eps_p
