@@ -153,6 +153,7 @@ class MujocoBackend(RodBackend):
         n = max(1, int(round(dt / m.opt.timestep)))
         max_pen = 0.0
         iters = 0
+        warned = _WARNING_COUNT[0]
         rate = a / (n * m.opt.timestep)  # per second
         for k in range(n):
             self._set_gripper(bm, state.gripper.moved(a, k / n), rate, 1.0)
@@ -168,6 +169,8 @@ class MujocoBackend(RodBackend):
         self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6), 1.0)
         info = self._contact_info(bm, n, max_pen)
         info.newton_iterations = iters  # constraint-solver iterations summed over the substeps
+        new = _WARNING_COUNT[0] - warned
+        info.extras["engine_warnings"] = _ENGINE_WARNINGS[-min(new, len(_ENGINE_WARNINGS)):] if new else []
         mujoco.mj_kinematics(m, d)
         if hasattr(mujoco, "mj_flex"):
             mujoco.mj_flex(m, d)
@@ -265,9 +268,11 @@ class MujocoBackend(RodBackend):
 
 
 _ENGINE_WARNINGS: list[str] = []
+_WARNING_COUNT = [0]
 
 
 def _record_warning(msg: str) -> None:
+    _WARNING_COUNT[0] += 1
     _ENGINE_WARNINGS.append(str(msg).strip())
     del _ENGINE_WARNINGS[:-100]
 
