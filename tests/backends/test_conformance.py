@@ -163,3 +163,40 @@ def test_statics_small_deflection_tip_load(backend, material, force):
     closed = force * (p.free_length_mm * 1e-3) ** 3 / (3 * EI) * 1e3
     assert -r.tip_displacement_mm[2] / closed == pytest.approx(1.0, abs=0.02)
     assert abs(r.tip_displacement_mm[2]) < 0.02 * p.free_length_mm  # small deflection indeed
+
+
+# -- cross-backend agreement (every registered backend against every other) -------------------------------
+PRE_CONTACT_TOL_MM = 0.01  # steel, free motion: rigid transport plus micrometre sag (measured <= 0.3 µm)
+
+
+def test_backends_agree_on_small_deflection_statics():
+    reg = get_registry()
+    mat = MATERIALS["aisi304"]
+    p = StaticsProblem(material=mat, tip_force_n=(0.0, 0.0, -1.0))
+    tips = {}
+    for n in NAMES:
+        b = reg.create("backends", n, task=TaskSpec())
+        if b.capabilities.statics:
+            tips[n] = -b.statics(p).tip_displacement_mm[2]
+    ref = max(tips.values())
+    assert all(v / ref > 0.98 for v in tips.values()), tips
+
+
+def test_backends_agree_on_a_pre_contact_trajectory():
+    reg = get_registry()
+    acts = np.random.default_rng(3).uniform(-1.0, 1.0, (6, 6))
+    tips = {}
+    for n in NAMES:
+        b = reg.create("backends", n, task=TaskSpec())
+        s = b.reset(FAR)
+        path = []
+        for a in acts:
+            s, info = b.step(s, a)
+            assert info.converged, (n, info.reason)
+            path.append(b.geometry(s).tip)
+        tips[n] = np.asarray(path)
+    names = list(tips)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            dev = np.linalg.norm(tips[a] - tips[b], axis=1).max()
+            assert dev < PRE_CONTACT_TOL_MM, (a, b, dev)
