@@ -34,6 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--backends", default="cosserat", help="comma-separated registered backend names")
     b.add_argument("--repeats", type=int, default=7, help="timed repeats per figure (median reported)")
     b.add_argument("--batch", type=int, default=8, help="batch size for batch vs sequential")
+    b.add_argument(
+        "--robustness",
+        type=int,
+        default=0,
+        metavar="H",
+        help="also roll 8 branches × H controls of random Stage 2 actions from the contact state "
+        "and count nonconverged transitions (0: skip)",
+    )
     b.add_argument("--json", action="store_true", help="print the same figures as JSON")
     b.set_defaults(func=run)
 
@@ -47,7 +55,27 @@ def _time(fn, repeats: int) -> float:
     return statistics.median(ts)
 
 
-def bench_backend(name: str, repeats: int = 7, batch: int = 8) -> dict[str, Any]:
+def robustness(be, state, horizon: int, batch: int = 8, seed: int = 0) -> dict[str, Any]:
+    """Random actions inside the Stage 2 bounds, ``batch`` branches × ``horizon`` controls from ``state``."""
+    bounds = be.task.stage2.bounds
+    rng = np.random.default_rng(seed)
+    states = [state.copy() for _ in range(batch)]
+    fails, total = 0, 0
+    t0 = time.perf_counter()
+    for _ in range(horizon):
+        acts = rng.uniform(bounds.low_array, bounds.high_array, (batch, 6))
+        out = be.step_batch(states, acts)
+        total += batch
+        fails += sum(not info.converged for _, info in out)
+        states = [new if info.converged else old for (new, info), old in zip(out, states, strict=True)]
+    return {
+        "robust_transitions": total,
+        "robust_failures": fails,
+        "robust_ms_per_batch_step": 1e3 * (time.perf_counter() - t0) / horizon,
+    }
+
+
+def bench_backend(name: str, repeats: int = 7, batch: int = 8, robust_horizon: int = 0) -> dict[str, Any]:
     """All figures for one backend; raises only for construction errors."""
     be = get_registry().create("backends", name)
     out: dict[str, Any] = {"backend": name}
@@ -90,6 +118,8 @@ def bench_backend(name: str, repeats: int = 7, batch: int = 8) -> dict[str, Any]
     out["batch_speedup"] = t_seq / t_bat
     res = be.step_batch(states, acts)
     out["batch_converged"] = int(sum(i.converged for _, i in res))
+    if robust_horizon > 0:
+        out.update(robustness(be, c, robust_horizon))
     return out
 
 
@@ -100,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     rows = []
     for name in [n.strip() for n in args.backends.split(",") if n.strip()]:
         try:
-            rows.append(bench_backend(name, args.repeats, args.batch))
+            rows.append(bench_backend(name, args.repeats, args.batch, args.robustness))
         except Exception as exc:  # noqa: BLE001 - one broken backend must not hide the others' figures
             rows.append({"backend": name, "error": f"{type(exc).__name__}: {exc}"})
     if args.json:
@@ -130,4 +160,10 @@ def run(args: argparse.Namespace) -> int:
             f"{'':<10}  contact points {r['contact_points']}, contact force {r['contact_force_n']:.3g} N, "
             f"batch converged {r['batch_converged']}/{r['batch']}"
         )
+        if "robust_transitions" in r:
+            print(
+                f"{'':<10}  random Stage 2 actions from the contact state: {r['robust_failures']} of "
+                f"{r['robust_transitions']} transitions did not converge "
+                f"({r['robust_ms_per_batch_step']:.3g} ms per batch step)"
+            )
     return 0 if all("error" not in r for r in rows) else 1

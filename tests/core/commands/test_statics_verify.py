@@ -25,11 +25,39 @@ def test_statics_json_matches_beam_theory(capsys):
 
 
 def test_statics_custom_material_and_geometry(capsys):
-    base = ["statics", "--tip-force", "0,0,-0.5", "--load-steps", "1", "--json", "--length-mm", "80",
-            "--clamp-mm", "20", "--diameter-mm", "3", "--elements", "24"]
+    base = [
+        "statics",
+        "--tip-force",
+        "0,0,-0.5",
+        "--load-steps",
+        "1",
+        "--json",
+        "--length-mm",
+        "80",
+        "--clamp-mm",
+        "20",
+        "--diameter-mm",
+        "3",
+        "--elements",
+        "24",
+    ]
     _, a = run_json(capsys, base)
-    _, b = run_json(capsys, base + ["--young-gpa", "96.5", "--yield-mpa", "1000", "--poisson", "0.3",
-                                    "--density", "7000", "--hardening-gpa", "1"])
+    _, b = run_json(
+        capsys,
+        base
+        + [
+            "--young-gpa",
+            "96.5",
+            "--yield-mpa",
+            "1000",
+            "--poisson",
+            "0.3",
+            "--density",
+            "7000",
+            "--hardening-gpa",
+            "1",
+        ],
+    )
     assert b["tip_displacement_mm"][2] == pytest.approx(2 * a["tip_displacement_mm"][2], rel=1e-3)
     assert a["free_length_mm"] == 60.0
 
@@ -58,12 +86,13 @@ def test_verify_lists_cases(capsys):
 
 
 def test_bench_physics_json(capsys):
-    rc, out = run_json(capsys, ["bench", "physics", "--repeats", "1", "--batch", "2", "--json"])
+    rc, out = run_json(capsys, ["bench", "physics", "--repeats", "1", "--batch", "2", "--robustness", "1", "--json"])
     assert rc == 0
     row = out["results"][0]
     assert row["backend"] == "cosserat"
     assert row["free_converged"] and row["contact_converged"] and row["batch_converged"] == 2
     assert row["contact_points"] > 0 and row["free_ms"] > 0 and row["batch_speedup"] > 0
+    assert row["robust_transitions"] == 8 and 0 <= row["robust_failures"] <= 8
 
 
 def test_bench_reports_an_unknown_backend_as_an_error_row(capsys):
