@@ -48,3 +48,18 @@ def test_cable_steps_and_branches_exactly():
     assert b.geometry(s1).g[2] == pytest.approx(-7.75, abs=0.02)
     s2, _ = b.step(s0.copy(), np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0]))
     assert np.array_equal(s1.physics, s2.physics)
+
+
+def test_cable_sliding_in_the_bore_matches_the_flexcomp_rod():
+    """The tilted rod pushed 6 mm along the bore ends where MuJoCo 4's flexcomp rod and Exudyn put it:
+    tip (x, z) = (0.481, 0.179) mm (flexcomp, MuJoCo 4.0.1) and (0.476, 0.179) mm (Exudyn 1.13.6)."""
+    b = MujocoBackend()
+    case = InsertionCase("tilted", "aisi304", 4.0, 1, (0.0, 0.0, 0.0), (0.8, 0.3, -3.0, 2.0, -1.5), 0)
+    s = b.reset(case)
+    for _ in range(12):
+        s, info = b.step(s, np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]))
+        assert info.converged, info.reason
+    g = b.geometry(s).g
+    assert info.contact_count > 0
+    assert np.abs(g[:2] - [0.481, 0.179]).max() < 0.03  # measured 0.013 mm with MuJoCo 3.17.0
+    assert g[2] == pytest.approx(3.0, abs=0.02)
