@@ -271,20 +271,51 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
                         Ke[ib, e, 3 + i, j] -= Ga[i, j]
                         Ke[ib, e, 9 + i, 6 + j] += Gb[i, j]
                         Ke[ib, e, 9 + i, j] -= Gb[i, j]
-                # geometric part, rotation columns: forward differences of Bᵀσ at fixed σ (exact B)
-                for q in (3, 4, 5, 9, 10, 11):
-                    _expm_i(h_r if q % 3 == 0 else 0.0, h_r if q % 3 == 1 else 0.0, h_r if q % 3 == 2 else 0.0, Ep)
-                    if q < 6:
-                        _mm_i(Ep, R[ib, e], Rp)
-                        strain_and_B_into(x[ib, e], x[ib, e + 1], Rp, R[ib, e + 1], L, xi2, B2, C2, H2, W)
-                    else:
-                        _mm_i(Ep, R[ib, e + 1], Rp)
-                        strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, L, xi2, B2, C2, H2, W)
+                # geometric part, θ_b columns: forward differences of Bᵀσ at fixed σ (exact B)
+                Gb_fd = np.zeros((12, 3))
+                for c in range(3):
+                    _expm_i(h_r if c == 0 else 0.0, h_r if c == 1 else 0.0, h_r if c == 2 else 0.0, Ep)
+                    _mm_i(Ep, R[ib, e + 1], Rp)
+                    strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, L, xi2, B2, C2, H2, W)
                     for p in range(12):
                         acc = 0.0
                         for k in range(6):
                             acc += (B2[k, p] - B[k, p]) * sig[k]
-                        Ke[ib, e, p, q] += acc * L / h_r
+                        Gb_fd[p, c] = acc * L / h_r
+                # θ_a columns from the rotation of both frames together (analytic): the strain is unchanged
+                # and C → e^ω C, Jinv → Jinv e^{−ω}, Hc → e^ω Hc e^{−ω}; with n = Cσ_Γ, m = n × dr and
+                # j = Jinvᵀσ_κ the derivative of f = ℓBᵀσ along ω is, per row block,
+                #   x_a: [n]×,  x_b: −[n]×,
+                #   θ_a: (I − Hcᵀ)[dr]×[n]× + [Hcᵀm]× − Hcᵀ[m]× + [j]×,  θ_b: the Hc terms negated, −[j]×
+                # and ∂f/∂θ_a = (that) − ∂f/∂θ_b.
+                d0 = x[ib, e + 1, 0] - x[ib, e, 0]
+                d1 = x[ib, e + 1, 1] - x[ib, e, 1]
+                d2 = x[ib, e + 1, 2] - x[ib, e, 2]
+                m = np.array([nvec[1] * d2 - nvec[2] * d1, nvec[2] * d0 - nvec[0] * d2, nvec[0] * d1 - nvec[1] * d0])
+                jv = np.zeros(3)
+                for i in range(3):
+                    jv[i] = B[3, 9 + i] * L * sig[3] + B[4, 9 + i] * L * sig[4] + B[5, 9 + i] * L * sig[5]
+                Dx = _skew(np.array([d0, d1, d2]))
+                DN = _mm(Dx, Nx)  # [dr]×[n]×
+                HtDN = _mtm(Hc, DN)  # Hcᵀ[dr]×[n]×
+                Hm = np.zeros(3)
+                for i in range(3):
+                    Hm[i] = Hc[0, i] * m[0] + Hc[1, i] * m[1] + Hc[2, i] * m[2]
+                HmX = _skew(Hm)
+                HtMx = _mtm(Hc, _skew(m))
+                Jx = _skew(jv)
+                for i in range(3):
+                    for c in range(3):
+                        Ke[ib, e, i, 3 + c] += Nx[i, c] - Gb_fd[i, c]
+                        Ke[ib, e, 6 + i, 3 + c] += -Nx[i, c] - Gb_fd[6 + i, c]
+                        hc_terms = HmX[i, c] - HtMx[i, c]
+                        rig_a = DN[i, c] - HtDN[i, c] + hc_terms + Jx[i, c]
+                        rig_b = HtDN[i, c] - hc_terms - Jx[i, c]
+                        Ke[ib, e, 3 + i, 3 + c] += rig_a - Gb_fd[3 + i, c]
+                        Ke[ib, e, 9 + i, 3 + c] += rig_b - Gb_fd[9 + i, c]
+                for p in range(12):
+                    for c in range(3):
+                        Ke[ib, e, p, 9 + c] += Gb_fd[p, c]
         scale[ib] = ft + fr / (ell.sum() / ne)
     return fe, Ke, strain_out, stress_out, ep_out, energy, scale
 
