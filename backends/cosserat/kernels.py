@@ -149,8 +149,8 @@ def strain_and_B(xa, xb, Ra, Rb, ell, want_B):
 
 
 @njit(cache=True)
-def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic):
-    """Stress resultants [6], tangent [6, 6], updated fibre plastic strains and energy density."""
+def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
+    """Stress resultants [6], tangent [6, 6] (if ``want_D``), updated fibre plastic strains, energy density."""
     nf = fx.shape[0]
     sig = np.zeros(6)
     D = np.zeros((6, 6))
@@ -186,10 +186,16 @@ def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic):
         sig[1] += w * s * b0
         sig[3] += w * s * b1
         sig[5] += w * s * b2
-        bb = (b0, b1, b2)
-        for i in range(3):
-            for j in range(3):
-                D[idx[i], idx[j]] += w * et * bb[i] * bb[j]
+        if want_D:
+            we = w * et
+            D[1, 1] += we
+            D[1, 3] += we * b1
+            D[1, 5] += we * b2
+            D[3, 3] += we * b1 * b1
+            D[3, 5] += we * b1 * b2
+            D[5, 5] += we * b2 * b2
+    if want_D:
+        D[3, 1], D[5, 1], D[5, 3] = D[1, 3], D[1, 5], D[3, 5]
     return sig, D, ep_new, energy
 
 
@@ -228,7 +234,7 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
             L = ell[e]
             strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], R[ib, e + 1], L, xi, B, C, Hc, W)
             st = xi - xi0[e]
-            sig, D, ep, en = section(st, eps_p[ib, e], fx, fz, fw, E, H, sy, GA, GJ, plastic)
+            sig, D, ep, en = section(st, eps_p[ib, e], fx, fz, fw, E, H, sy, GA, GJ, plastic, want_K)
             strain_out[ib, e] = st
             stress_out[ib, e] = sig
             ep_out[ib, e] = ep

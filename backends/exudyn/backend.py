@@ -141,7 +141,6 @@ class _Model:
             ObjectConnectorCoordinate,
             ObjectGround,
         )
-        from exudyn.itemInterface import MarkerBodyPosition as _MBP
 
         task = task.with_diameter(key.diameter_mm)
         self.task, self.key, self.opts = task, key, opts
@@ -185,7 +184,7 @@ class _Model:
                     markerNumbers=[mg, mc], offsetUserFunction=self._drive_fn(j, c)))
         # contact points: ground marker at the origin and rod points
         ground = mbs.AddObject(ObjectGround())
-        m0 = mbs.AddMarker(_MBP(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
+        m0 = mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
         self.contact_markers = []
         for i in range(n + 1):
             self.contact_markers.append(mbs.AddMarker(MarkerNodePosition(nodeNumber=self.nodes[i])))

@@ -12,7 +12,6 @@ On ``mujoco < 4`` the legacy cable plugin builds the same rod (see :mod:`.legacy
 
 from __future__ import annotations
 
-import time as _time
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -136,7 +135,7 @@ class MujocoBackend(RodBackend):
         sc = task.grasp.centre(case.grasp, task.rod)
         grip = GripperPose(pose.point(sc), pose.rotation)
         mujoco.mj_resetData(bm.model, bm.data)
-        self._set_gripper(bm, grip, np.zeros(6), 1.0)
+        self._set_gripper(bm, grip, np.zeros(6))
         mujoco.mj_forward(bm.model, bm.data)
         return MujocoState(0.0, key, bm.get_state(), grip, {"case": case.id})
 
@@ -156,7 +155,7 @@ class MujocoBackend(RodBackend):
         warned = _WARNING_COUNT[0]
         rate = a / (n * m.opt.timestep)  # per second
         for k in range(n):
-            self._set_gripper(bm, state.gripper.moved(a, k / n), rate, 1.0)
+            self._set_gripper(bm, state.gripper.moved(a, k / n), rate)
             mujoco.mj_step(m, d)
             iters += int(d.solver_niter[0])
             if d.ncon:
@@ -166,7 +165,7 @@ class MujocoBackend(RodBackend):
                 bad = self._failure(bm, max_pen)
                 if bad:
                     return state, StepInfo(False, substeps=k + 1, reason=bad)
-        self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6), 1.0)
+        self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6))
         info = self._contact_info(bm, n, max_pen)
         info.newton_iterations = iters  # constraint-solver iterations summed over the substeps
         new = _WARNING_COUNT[0] - warned
@@ -227,7 +226,8 @@ class MujocoBackend(RodBackend):
         import mujoco
 
         mujoco.mj_kinematics(bm.model, bm.data)
-        mujoco.mj_flex(bm.model, bm.data) if hasattr(mujoco, "mj_flex") else None
+        if hasattr(mujoco, "mj_flex"):
+            mujoco.mj_flex(bm.model, bm.data)
         pts = bm.centreline_mm()
         t = pts[-1] - pts[-2]
         t /= np.linalg.norm(t)
@@ -260,7 +260,7 @@ class MujocoBackend(RodBackend):
         }
 
     @staticmethod
-    def _set_gripper(bm: BuiltModel, grip: GripperPose, rate: np.ndarray, _unused: float) -> None:
+    def _set_gripper(bm: BuiltModel, grip: GripperPose, rate: np.ndarray) -> None:
         """Prescribed gripper pose; ``rate`` = action per second (mm/s, deg/s) gives its velocity."""
         w_world = np.radians(rate[3:6])
         bm.set_gripper(grip.position_mm * 1e-3, quat_from_matrix(grip.rotation), rate[:3] * 1e-3,
@@ -288,8 +288,3 @@ def _install_warning_hook() -> None:
 def engine_warnings() -> list[str]:
     """The most recent MuJoCo warnings of this process (at most 100)."""
     return list(_ENGINE_WARNINGS)
-
-
-def wall_clock() -> float:
-    """Monotonic seconds (kept here so statics and stepping time the same way)."""
-    return _time.perf_counter()
