@@ -163,7 +163,6 @@ def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
     D[0, 0] = GA
     D[2, 2] = GA
     D[4, 4] = GJ
-    idx = (1, 3, 5)
     for f in range(nf):
         b0, b1, b2 = 1.0, -fz[f], fx[f]
         eps = strain[1] + strain[5] * fx[f] - strain[3] * fz[f]
