@@ -206,8 +206,9 @@ def _fmt(v: Any, spec: str = ".3f") -> str:
     return str(v)
 
 
-def write_plots(out: Path, case_id: str, rolls: list[Rollout], ref: Rollout) -> list[str]:
-    """Overlay plots: tip x / z / depth over time; radial and tilt errors; deviation from the reference."""
+def write_plots(out: Path, case_id: str, rolls: list[Rollout], ref: Rollout, push_start: int = 0) -> list[str]:
+    """Overlay plots: tip x / z / depth over time; radial and tilt errors (whole run, and zoomed on the
+    insertion from action ``push_start`` on); the tip's deviation from the reference."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,17 +232,26 @@ def write_plots(out: Path, case_id: str, rolls: list[Rollout], ref: Rollout) -> 
     fig.savefig(out / files[-1], dpi=110)
     plt.close(fig)
 
-    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    fig, ax = plt.subplots(5, 1, figsize=(7, 10))
     for r in rolls:
+        ins = slice(min(push_start, len(r.time_s) - 1), None)
         ax[0].plot(r.time_s, radial_error(r.g), label=r.backend)
         ax[1].plot(r.time_s, tilt_error(r.g), label=r.backend)
+        ax[2].plot(r.g[ins, 2], radial_error(r.g[ins]), label=r.backend)
+        ax[3].plot(r.g[ins, 2], tilt_error(r.g[ins]), label=r.backend)
         n = min(len(r.tip), len(ref.tip))
-        ax[2].semilogy(r.time_s[:n], np.linalg.norm(r.tip[:n] - ref.tip[:n], axis=1) + 1e-9, label=r.backend)
-    ax[0].set_ylabel("radial error (mm)")
-    ax[1].set_ylabel("tilt error (°)")
-    ax[2].set_ylabel(f"|tip − {ref.backend}| (mm)")
+        ax[4].semilogy(r.time_s[:n], np.linalg.norm(r.tip[:n] - ref.tip[:n], axis=1) + 1e-9, label=r.backend)
+    ax[0].set_ylabel("radial (mm)")
+    ax[1].set_ylabel("tilt (°)")
+    ax[2].set_ylabel("radial (mm)")
+    ax[3].set_ylabel("tilt (°)")
+    ax[2].set_title("insertion phase, against depth", fontsize=9)
+    for a in (ax[2], ax[3]):
+        a.set_xlabel("depth d (mm)")
+    ax[4].set_ylabel(f"|tip − {ref.backend}| (mm)")
     ax[0].legend()
-    ax[-1].set_xlabel("time (s)")
+    for a in (ax[0], ax[1], ax[4]):
+        a.set_xlabel("time (s)")
     fig.suptitle(f"radial / tilt error and deviation, case {case_id}")
     fig.tight_layout()
     files.append(f"{case_id}_errors.png")
@@ -339,7 +349,8 @@ def run(args: argparse.Namespace) -> int:
                 "failure": r.failure,
                 "trajectory_g": r.g.tolist(),
             }
-        plots = write_plots(out, case.id, list(rolls.values()), ref)
+        pushes = np.flatnonzero(np.all(actions == [0.0, 0.25, 0.0, 0.0, 0.0, 0.0], axis=1))
+        plots = write_plots(out, case.id, list(rolls.values()), ref, int(pushes[0]) if len(pushes) else 0)
         results["cases"][case.id] = {"reference": ref_name, "steps": len(actions), "backends": rows,
                                      "plots": plots, "actions": actions.tolist()}
     tables = {cid: {k: v for k, v in c.items()} for cid, c in results["cases"].items()}
