@@ -26,7 +26,7 @@ class CosseratOptions:
     friction_stiffness_n_per_m: float = 1e5
     substeps: int = 1
     max_halvings: int = 6
-    max_newton: int = 25
+    max_newton: int = 40
     force_tol_n: float = 1e-7
     mass_damping_per_s: float = 20.0
     gravity: bool = True
