@@ -2,8 +2,8 @@
 
 It acts on perception estimates only. Estimates are propagated with the commanded motion and
 smoothed (position gain 0.65, tilt gain 0.35, tilt innovation capped at 1°); the servo is
-proportional (gain 0.65) with axial attenuation α = exp[−(ρ/σ_r)² − (ψ/σ_φ)²] and a 0.5° tilt deadband;
-commands are bounded to [−1, 1] mm and [−1, 1]°. Hand-off: radial ≤ 1.5 mm, |d − d*| ≤ 1.5 mm,
+proportional (gain 0.65) on each component with axial attenuation α = exp[−(ρ/σ_r)² − (ψ/σ_φ)²]
+and a 0.5° tilt deadband; commands are bounded to [−1, 1] mm and [−1, 1]°. Hand-off: radial ≤ 1.5 mm, |d − d*| ≤ 1.5 mm,
 tilt ≤ 3°, then five consecutive valid frames with zero motion.
 """
 
@@ -119,8 +119,11 @@ class Stage1Servo:
             d_rot = s.servo_gain * np.array([-g[3], 0.0, -g[4]])
         d_rot = np.clip(d_rot, s.bounds.low_array[3:], s.bounds.high_array[3:])
         lever = lever_from_estimate(g, self.lever_mm)
-        d_pos = lever_compensation(d_tip, d_rot, lever)
-        d_pos = np.clip(d_pos, s.bounds.low_array[:3], s.bounds.high_array[:3])
+        # The translation is the tip correction itself, not compensated for the tip motion the rotation
+        # causes: compensation spends the 1 mm translation bound on undoing the rotation and ran out of the
+        # 100-motion budget on broad initial poses (rigid-rod study: 95.3 % -> 97.7 % of the 256 cases).
+        # The filter still predicts the full rigid motion, rotation included.
+        d_pos = np.clip(d_tip, s.bounds.low_array[:3], s.bounds.high_array[:3])
         self._last_rotation = d_rot
         self._last_tip_motion = d_pos + np.cross(np.radians(d_rot), lever)
         self.motions += 1
