@@ -86,69 +86,6 @@ def logm3(R):
 
 
 @njit(cache=True)
-def _jr(v):
-    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    _, b, c = _coeffs(th)
-    K = _skew(v)
-    J = -b * K + c * _mm(K, K)
-    for i in range(3):
-        J[i, i] += 1.0
-    return J
-
-
-@njit(cache=True)
-def _jlinv(v):
-    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if th < 1e-3:
-        d = 1.0 / 12.0 + th * th / 720.0
-    else:
-        d = 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
-    K = _skew(v)
-    J = -0.5 * K + d * _mm(K, K)
-    for i in range(3):
-        J[i, i] += 1.0
-    return J
-
-
-@njit(cache=True)
-def strain_and_B(xa, xb, Ra, Rb, ell, want_B):
-    """ξ (not minus ξ₀) and B = ∂ξ/∂q [6, 12] of one element (spatial rotation increments)."""
-    Q = _mtm(Ra, Rb)
-    psi = logm3(Q)
-    C = _mm(Ra, expm3(0.5 * psi))
-    dr = xb - xa
-    xi = np.empty(6)
-    for i in range(3):
-        xi[i] = (C[0, i] * dr[0] + C[1, i] * dr[1] + C[2, i] * dr[2]) / ell
-        xi[3 + i] = psi[i] / ell
-    B = np.zeros((6, 12))
-    Hc = np.zeros((3, 3))
-    if not want_B:
-        return xi, B, C, Hc
-    Jinv = np.empty((3, 3))
-    JL = _jlinv(psi)
-    for i in range(3):
-        for j in range(3):
-            Jinv[i, j] = JL[i, 0] * Ra[j, 0] + JL[i, 1] * Ra[j, 1] + JL[i, 2] * Ra[j, 2]  # J_l⁻¹ Raᵀ
-    Hc = 0.5 * _mm(_mm(C, _jr(0.5 * psi)), Jinv)
-    Sdr = _mtm(C, _skew(dr))
-    IH = -Hc
-    for i in range(3):
-        IH[i, i] += 1.0
-    A1 = _mm(Sdr, IH)
-    A2 = _mm(Sdr, Hc)
-    for i in range(3):
-        for j in range(3):
-            B[i, j] = -C[j, i] / ell
-            B[i, 6 + j] = C[j, i] / ell
-            B[i, 3 + j] = A1[i, j] / ell
-            B[i, 9 + j] = A2[i, j] / ell
-            B[3 + i, 3 + j] = -Jinv[i, j] / ell
-            B[3 + i, 9 + j] = Jinv[i, j] / ell
-    return xi, B, C, Hc
-
-
-@njit(cache=True)
 def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
     """Stress resultants [6], tangent [6, 6] (if ``want_D``), updated fibre plastic strains, energy density."""
     nf = fx.shape[0]
@@ -419,19 +356,6 @@ def _barrier(g, k, ghat):
     d = g - ghat
     lg = np.log(g / ghat)
     return -k * d * d * lg, -k * (2.0 * d * lg + d * d / g), -k * (2.0 * lg + 4.0 * d / g - d * d / (g * g))
-
-
-@njit(cache=True)
-def _psd(H):
-    S = 0.5 * (H + H.T)
-    w, V = np.linalg.eigh(S)
-    out = np.zeros((3, 3))
-    for k in range(3):
-        if w[k] > 0:
-            for i in range(3):
-                for j in range(3):
-                    out[i, j] += w[k] * V[i, k] * V[j, k]
-    return out
 
 
 @njit(cache=True)
@@ -708,7 +632,11 @@ def _lincomb_i(c0, c1, c2, v0, v1, v2, J):
 
 @njit(cache=True)
 def strain_and_B_into(xa, xb, Ra, Rb, ell, xi, B, C, Hc, W):
-    """:func:`strain_and_B` writing into ``xi`` [6], ``B`` [6, 12], ``C``, ``Hc`` with workspace W [8, 3, 3]."""
+    """Eq. (1) strain ξ (not minus ξ₀) and B = ∂ξ/∂q of one element, written into ``xi`` [6], ``B`` [6, 12],
+    the midpoint frame ``C`` and ``Hc`` = ½ C J_r(ψ/2) J_l⁻¹(ψ) R_aᵀ; W [8, 3, 3] is scratch space.
+
+    Same mathematics as :func:`.kinematics.element_strain` / :func:`.kinematics.strain_matrix`.
+    """
     Q, E2, JL, Jinv, T1, Sdr, A1, A2 = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7]
     for i in range(3):
         for j in range(3):
