@@ -60,8 +60,13 @@ class ExudynOptions:
             raise ValueError(f"exudyn.step_size={self.step_size!r} must lie in (0, 0.05] s")
         if not (0 <= self.spectral_radius <= 1):
             raise ValueError(f"exudyn.spectral_radius={self.spectral_radius!r} must lie in [0, 1]")
-        for name in ("newton_tolerance", "contact_stiffness", "friction_velocity", "max_penetration_mm",
-                     "contact_smoothing"):
+        for name in (
+            "newton_tolerance",
+            "contact_stiffness",
+            "friction_velocity",
+            "max_penetration_mm",
+            "contact_smoothing",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"exudyn.{name}={getattr(self, name)!r} must be > 0")
         if self.contact_damping < 0 or self.beam_damping < 0:
@@ -103,8 +108,15 @@ class ExudynState:
 
     def copy(self) -> ExudynState:
         """Deep, independent copy."""
-        return ExudynState(self.time, self.key, self.q.copy(), self.v.copy(), self.gripper_position_mm.copy(),
-                           self.gripper_rotation.copy(), dict(self.meta))
+        return ExudynState(
+            self.time,
+            self.key,
+            self.q.copy(),
+            self.v.copy(),
+            self.gripper_position_mm.copy(),
+            self.gripper_rotation.copy(),
+            dict(self.meta),
+        )
 
 
 def _short_reason(exc: Exception) -> str:
@@ -162,15 +174,22 @@ class _Model:
             for p in self.ref_points
         ]
         self.elems = [
-            mbs.AddObject(ObjectBeamGeometricallyExact(
-                nodeNumbers=[self.nodes[i], self.nodes[i + 1]], length=float(self.s[i + 1] - self.s[i]),
-                sectionData=sec))
+            mbs.AddObject(
+                ObjectBeamGeometricallyExact(
+                    nodeNumbers=[self.nodes[i], self.nodes[i + 1]],
+                    length=float(self.s[i + 1] - self.s[i]),
+                    sectionData=sec,
+                )
+            )
             for i in range(n)
         ]
         gvec = list(task.gravity_mps2)
         for o in self.elems:
-            mbs.AddLoad(LoadMassProportional(markerNumber=mbs.AddMarker(MarkerBodyMass(bodyNumber=o)),
-                                             loadVector=gvec))
+            mbs.AddLoad(
+                LoadMassProportional(
+                    markerNumber=mbs.AddMarker(MarkerBodyMass(bodyNumber=o)), loadVector=gvec
+                )
+            )
         # band drive: all six coordinates of each band node follow offset user functions
         gnode = mbs.AddNode(NodePointGround())
         mg = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=gnode, coordinate=0))
@@ -180,8 +199,9 @@ class _Model:
         for j, i in enumerate(self.band):
             for c in range(6):
                 mc = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nodes[i], coordinate=c))
-                mbs.AddObject(ObjectConnectorCoordinate(
-                    markerNumbers=[mg, mc], offsetUserFunction=self._drive_fn(j, c)))
+                mbs.AddObject(
+                    ObjectConnectorCoordinate(markerNumbers=[mg, mc], offsetUserFunction=self._drive_fn(j, c))
+                )
         # contact points: ground marker at the origin and rod points
         ground = mbs.AddObject(ObjectGround())
         m0 = mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
@@ -194,16 +214,23 @@ class _Model:
                 self.contact_markers.append(mk)
         hole = task.hole
         self.hole_dims = (
-            (0.5 * rod.diameter_mm + hole.clearance_mm) * 1e-3, hole.depth_mm * 1e-3,
-            hole.holder_half_width_mm * 1e-3, hole.holder_depth_mm * 1e-3,
+            (0.5 * rod.diameter_mm + hole.clearance_mm) * 1e-3,
+            hole.depth_mm * 1e-3,
+            hole.holder_half_width_mm * 1e-3,
+            hole.holder_depth_mm * 1e-3,
         )
         self.radius = rod.radius_mm * 1e-3
         self.mu = task.contact.mu_dynamic
         self.max_pen = np.zeros(1)
         self.contact_objs = [
-            mbs.AddObject(ObjectConnectorCartesianSpringDamper(
-                markerNumbers=[m0, mk], stiffness=[0.0] * 3, damping=[0.0] * 3,
-                springForceUserFunction=self._contact_fn))
+            mbs.AddObject(
+                ObjectConnectorCartesianSpringDamper(
+                    markerNumbers=[m0, mk],
+                    stiffness=[0.0] * 3,
+                    damping=[0.0] * 3,
+                    springForceUserFunction=self._contact_fn,
+                )
+            )
             for mk in self.contact_markers
         ]
         # entry-edge contact: one sliding point per element, moved before every time step to where the
@@ -214,9 +241,16 @@ class _Model:
         for e, o in enumerate(self.elems):
             mk = mbs.AddMarker(MarkerBodyPosition(bodyNumber=o, localPosition=[0.0, 0.0, 0.0]))
             self.edge_markers.append(mk)
-            self.edge_objs.append(mbs.AddObject(ObjectConnectorCartesianSpringDamper(
-                markerNumbers=[m0, mk], stiffness=[0.0] * 3, damping=[0.0] * 3,
-                springForceUserFunction=self._edge_fn(e))))
+            self.edge_objs.append(
+                mbs.AddObject(
+                    ObjectConnectorCartesianSpringDamper(
+                        markerNumbers=[m0, mk],
+                        stiffness=[0.0] * 3,
+                        damping=[0.0] * 3,
+                        springForceUserFunction=self._edge_fn(e),
+                    )
+                )
+            )
         mbs.SetPreStepUserFunction(self._pre_step)
         mbs.Assemble()
         self.n_ode2 = len(mbs.systemData.GetODE2Coordinates())
@@ -440,8 +474,14 @@ class ExudynBackend(RodBackend):
         t0 = time.perf_counter()
         exu.config.printToConsole = False
         try:
-            ok = bool(m.mbs.SolveDynamic(sim, solverType=exu.DynamicSolverType.GeneralizedAlpha,
-                                         showHints=False, showCausingItems=False))
+            ok = bool(
+                m.mbs.SolveDynamic(
+                    sim,
+                    solverType=exu.DynamicSolverType.GeneralizedAlpha,
+                    showHints=False,
+                    showCausingItems=False,
+                )
+            )
             reason = None if ok else "exudyn: Newton did not converge (step size reduced to its minimum)"
         except Exception as exc:  # Exudyn raises SolverError on nonconvergence
             ok, reason = False, _short_reason(exc)
@@ -453,8 +493,13 @@ class ExudynBackend(RodBackend):
         trial_pen_mm = float(m.max_pen[0]) * 1e3  # over every Newton trial, not only the solution
         pen_mm = max(0.0, -m.min_gap(q)) * 1e3 if ok else trial_pen_mm
         if ok and pen_mm > self.options.max_penetration_mm:
-            ok, reason = False, (f"exudyn: penetration {pen_mm:.3g} mm exceeds max_penetration_mm="
-                                 f"{self.options.max_penetration_mm} (contact cannot resolve the motion)")
+            ok, reason = (
+                False,
+                (
+                    f"exudyn: penetration {pen_mm:.3g} mm exceeds max_penetration_mm="
+                    f"{self.options.max_penetration_mm} (contact cannot resolve the motion)"
+                ),
+            )
         if not ok:
             return state, StepInfo(False, substeps=steps, reason=reason)
         force, count, gmin = np.zeros(3), 0, math.inf
@@ -470,12 +515,21 @@ class ExudynBackend(RodBackend):
         new = ExudynState(state.time + dt, state.key, q, v, c1, R1, dict(state.meta))
         solver = m.mbs.sys.get("dynamicSolver")
         newton = int(getattr(getattr(solver, "it", None), "newtonStepsCount", 0) or 0)
-        info = StepInfo(True, substeps=steps, newton_iterations=newton, contact_force_n=force, contact_count=count,
-                        min_gap_mm=gmin * 1e3,
-                        extras={"max_penetration_mm": pen_mm, "max_trial_penetration_mm": trial_pen_mm,
-                                "wall_s": time.perf_counter() - t0,
-                                "max_bending_strain": strain,
-                                "beyond_yield": strain > m.material.yield_strain})
+        info = StepInfo(
+            True,
+            substeps=steps,
+            newton_iterations=newton,
+            contact_force_n=force,
+            contact_count=count,
+            min_gap_mm=gmin * 1e3,
+            extras={
+                "max_penetration_mm": pen_mm,
+                "max_trial_penetration_mm": trial_pen_mm,
+                "wall_s": time.perf_counter() - t0,
+                "max_bending_strain": strain,
+                "beyond_yield": strain > m.material.yield_strain,
+            },
+        )
         return new, info
 
     def geometry(self, state: ExudynState) -> Geometry:
@@ -483,9 +537,14 @@ class ExudynBackend(RodBackend):
         m = self._model(state.key)
         pts = m.positions(state.q) * 1e3
         t = m.tip_rotation(state.q)[:, 1]
-        return Geometry(g=g_from_tip(pts[-1], t), centreline=pts, radius_mm=0.5 * state.key.diameter_mm,
-                        gripper_position=state.gripper_position_mm.copy(),
-                        gripper_rotation=state.gripper_rotation.copy(), time_s=state.time)
+        return Geometry(
+            g=g_from_tip(pts[-1], t),
+            centreline=pts,
+            radius_mm=0.5 * state.key.diameter_mm,
+            gripper_position=state.gripper_position_mm.copy(),
+            gripper_rotation=state.gripper_rotation.copy(),
+            time_s=state.time,
+        )
 
     def statics(self, problem: StaticsProblem) -> StaticsResult:
         """Cantilever equilibrium with Exudyn's static solver (see :mod:`.statics`)."""
@@ -497,5 +556,8 @@ class ExudynBackend(RodBackend):
         """Name, capabilities, engine version and solver options."""
         import exudyn as exu
 
-        return {**super().describe(), "engine": f"exudyn {exu.__version__}",
-                "options": {f.name: getattr(self.options, f.name) for f in fields(self.options)}}
+        return {
+            **super().describe(),
+            "engine": f"exudyn {exu.__version__}",
+            "options": {f.name: getattr(self.options, f.name) for f in fields(self.options)},
+        }

@@ -38,11 +38,18 @@ class Section:
         inertia = math.pi * radius_m**4 / 4.0
         G = material.shear_modulus
         rho = material.density
-        return cls(material.young * A, shear_factor * G * A, G * 2 * inertia, material.young * inertia,
-                   rho * A, rho * 2 * inertia, rho * inertia)
+        return cls(
+            material.young * A,
+            shear_factor * G * A,
+            G * 2 * inertia,
+            material.young * inertia,
+            rho * A,
+            rho * 2 * inertia,
+            rho * inertia,
+        )
 
     def exudyn(self, damping_ratio: float = 0.0):
-        """An ``exu.BeamSection`` (stiffness diag [EA, GA, GA, GJ, EI, EI]), stiffness-proportional damping."""
+        """An ``exu.BeamSection``: stiffness diag [EA, GA, GA, GJ, EI, EI], proportional damping."""
         import exudyn as exu
 
         sec = exu.BeamSection()
@@ -66,9 +73,13 @@ def add_rod(mbs, points_m: np.ndarray, rotation: np.ndarray, section: Section, d
     nodes = [mbs.AddNode(NodeRigidBodyRxyz(referenceCoordinates=list(p) + list(rv))) for p in points_m]
     sec = section.exudyn(damping)
     objs = [
-        mbs.AddObject(ObjectBeamGeometricallyExact(
-            nodeNumbers=[nodes[i], nodes[i + 1]], length=float(np.linalg.norm(points_m[i + 1] - points_m[i])),
-            sectionData=sec))
+        mbs.AddObject(
+            ObjectBeamGeometricallyExact(
+                nodeNumbers=[nodes[i], nodes[i + 1]],
+                length=float(np.linalg.norm(points_m[i + 1] - points_m[i])),
+                sectionData=sec,
+            )
+        )
         for i in range(len(nodes) - 1)
     ]
     return nodes, objs, rv

@@ -41,7 +41,8 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
     fixed = [i for i, v in enumerate(s) if v <= clamp + 1e-12] or [0]
     if clamp > 0 and s[fixed[-1]] < clamp - 1e-9:
         raise ValueError(
-            f"clamp_mm={problem.clamp_mm} must fall on a node (element length {L / problem.elements * 1e3} mm)"
+            f"clamp_mm={problem.clamp_mm} must fall on a node "
+            f"(element length {L / problem.elements * 1e3} mm)"
         )
     for i in fixed:
         for c in range(6):
@@ -54,11 +55,19 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
         for o in range(problem.elements):
             mm = mbs.AddMarker(MarkerBodyMass(bodyNumber=o))
             mbs.AddLoad(LoadMassProportional(markerNumber=mm, loadVector=[0.0, 0.0, -9.81]))
-    mbs.AddLoad(LoadForceVector(markerNumber=mbs.AddMarker(MarkerNodePosition(nodeNumber=tip)),
-                                loadVector=list(problem.tip_force_n)))
+    mbs.AddLoad(
+        LoadForceVector(
+            markerNumber=mbs.AddMarker(MarkerNodePosition(nodeNumber=tip)),
+            loadVector=list(problem.tip_force_n),
+        )
+    )
     if any(problem.tip_moment_nm):
-        mbs.AddLoad(LoadTorqueVector(markerNumber=mbs.AddMarker(MarkerNodeRigid(nodeNumber=tip)),
-                                     loadVector=list(problem.tip_moment_nm)))
+        mbs.AddLoad(
+            LoadTorqueVector(
+                markerNumber=mbs.AddMarker(MarkerNodeRigid(nodeNumber=tip)),
+                loadVector=list(problem.tip_moment_nm),
+            )
+        )
     mbs.Assemble()
     sim = exu.SimulationSettings()
     sim.staticSolver.numberOfLoadSteps = problem.load_steps
@@ -74,7 +83,12 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
     centre = node_positions(mbs, nodes) * 1e3
     rot = np.degrees(matrix_to_rotvec(node_rotation(mbs, tip)))
     return StaticsResult(
-        tip_position_mm=centre[-1], tip_displacement_mm=centre[-1] - np.array([0.0, problem.length_mm, 0.0]),
-        tip_rotation_deg=rot, converged=ok, iterations=problem.load_steps, wall_s=time.perf_counter() - t0,
-        centreline_mm=centre, reason=None if ok else "exudyn: static Newton solver did not converge",
+        tip_position_mm=centre[-1],
+        tip_displacement_mm=centre[-1] - np.array([0.0, problem.length_mm, 0.0]),
+        tip_rotation_deg=rot,
+        converged=ok,
+        iterations=problem.load_steps,
+        wall_s=time.perf_counter() - t0,
+        centreline_mm=centre,
+        reason=None if ok else "exudyn: static Newton solver did not converge",
     )

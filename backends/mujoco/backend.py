@@ -169,7 +169,7 @@ class MujocoBackend(RodBackend):
         info = self._contact_info(bm, n, max_pen)
         info.newton_iterations = iters  # constraint-solver iterations summed over the substeps
         new = _WARNING_COUNT[0] - warned
-        info.extras["engine_warnings"] = _ENGINE_WARNINGS[-min(new, len(_ENGINE_WARNINGS)):] if new else []
+        info.extras["engine_warnings"] = _ENGINE_WARNINGS[-min(new, len(_ENGINE_WARNINGS)) :] if new else []
         mujoco.mj_kinematics(m, d)
         if hasattr(mujoco, "mj_flex"):
             mujoco.mj_flex(m, d)
@@ -263,8 +263,12 @@ class MujocoBackend(RodBackend):
     def _set_gripper(bm: BuiltModel, grip: GripperPose, rate: np.ndarray) -> None:
         """Prescribed gripper pose; ``rate`` = action per second (mm/s, deg/s) gives its velocity."""
         w_world = np.radians(rate[3:6])
-        bm.set_gripper(grip.position_mm * 1e-3, quat_from_matrix(grip.rotation), rate[:3] * 1e-3,
-                       grip.rotation.T @ w_world)
+        bm.set_gripper(
+            grip.position_mm * 1e-3,
+            quat_from_matrix(grip.rotation),
+            rate[:3] * 1e-3,
+            grip.rotation.T @ w_world,
+        )
 
 
 _ENGINE_WARNINGS: list[str] = []

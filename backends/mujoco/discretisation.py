@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def clamped_arc_lengths(length: float, elements: int, band: tuple[float, float]) -> tuple[np.ndarray, list[int]]:
+def clamped_arc_lengths(
+    length: float, elements: int, band: tuple[float, float]
+) -> tuple[np.ndarray, list[int]]:
     """Vertex arc lengths and the pinned vertex ids for a rod held on ``band`` = [s0, s1].
 
     Layout: ``p`` elements over [0, s0], one over [s0, s1 - h/2], the pinned edge [s1 - h/2, s1 + h/2]
@@ -29,7 +31,9 @@ def clamped_arc_lengths(length: float, elements: int, band: tuple[float, float])
         raise ValueError(f"elements={elements} too few for a band at {band!r}")
     h = (length - s1) / (m + 0.5)
     if s1 - h / 2 <= s0 + 1e-9:
-        raise ValueError(f"band {band!r} is shorter than half a free element ({h / 2:.3g}); use more elements")
+        raise ValueError(
+            f"band {band!r} is shorter than half a free element ({h / 2:.3g}); use more elements"
+        )
     s = list(np.linspace(0.0, s0, p + 1)) if p > 0 else [0.0]
     s += [s1 - h / 2, s1 + h / 2] + [s1 + h / 2 + j * h for j in range(1, m + 1)]
     s = np.asarray(s)

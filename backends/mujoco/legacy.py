@@ -25,8 +25,17 @@ from .mjcf import ContactParams, _fmt, holder_geoms
 JOINT_DAMPING = 0.5
 
 
-def _cable_xml(points_m: np.ndarray, material, radius_m: float, contact: ContactParams, timestep: float,
-               gravity, holder: str, parent_open: str, parent_close: str) -> str:
+def _cable_xml(
+    points_m: np.ndarray,
+    material,
+    radius_m: float,
+    contact: ContactParams,
+    timestep: float,
+    gravity,
+    holder: str,
+    parent_open: str,
+    parent_close: str,
+) -> str:
     n = len(points_m)
     length = float(np.sum(np.linalg.norm(np.diff(points_m, axis=0), axis=1)))
     mass_per_seg = material.density * math.pi * radius_m**2 * length / (n - 1)
@@ -102,8 +111,14 @@ def _rigid_prefix_reader(model, local_points_m: np.ndarray, cable_read, body_nam
     return read
 
 
-def cable_model(task: TaskSpec, material, local_points_m: np.ndarray, held: list[int], contact: ContactParams,
-                options: Any):
+def cable_model(
+    task: TaskSpec,
+    material,
+    local_points_m: np.ndarray,
+    held: list[int],
+    contact: ContactParams,
+    options: Any,
+):
     """Insertion scene: the cable starts at the last held edge, which is its first body, fixed in the
     gripper (``initial="none"``); the held band and the proximal overhang ride rigidly on the gripper."""
     import mujoco
@@ -112,25 +127,46 @@ def cable_model(task: TaskSpec, material, local_points_m: np.ndarray, held: list
     gm = 1e3
     k = held[-2]
     rigid = local_points_m[:k]
-    open_ = (f'<body name="gripper" gravcomp="1"><freejoint name="gripper"/>'
-             f'<inertial pos="0 0 0" mass="{gm}" diaginertia="{_fmt([gm * 1e-2] * 3)}"/>')
-    xml = _cable_xml(local_points_m[k:], material, task.rod.radius_mm * 1e-3, contact,
-                     min(options.timestep, 1e-4), task.gravity_mps2, holder, open_, "</body>")
+    open_ = (
+        f'<body name="gripper" gravcomp="1"><freejoint name="gripper"/>'
+        f'<inertial pos="0 0 0" mass="{gm}" diaginertia="{_fmt([gm * 1e-2] * 3)}"/>'
+    )
+    xml = _cable_xml(
+        local_points_m[k:],
+        material,
+        task.rod.radius_mm * 1e-3,
+        contact,
+        min(options.timestep, 1e-4),
+        task.gravity_mps2,
+        holder,
+        open_,
+        "</body>",
+    )
     model = mujoco.MjModel.from_xml_string(xml.replace("EQUALITY", ""))
     cable_read, _ = _vertex_reader(model, len(local_points_m) - k)
     return model, _rigid_prefix_reader(model, rigid, cable_read, "gripper")
 
 
-def cable_statics_model(problem: StaticsProblem, points_m: np.ndarray, pinned: list[int], timestep: float,
-                        gravity):
+def cable_statics_model(
+    problem: StaticsProblem, points_m: np.ndarray, pinned: list[int], timestep: float, gravity
+):
     """Cantilever: the cable starts at the last pinned edge, its first body welded to the world
     (``initial="none"``); returns (model, full-centreline reader, tip body id)."""
     import mujoco
 
     contact = ContactParams()
     k = pinned[-2]
-    xml = _cable_xml(points_m[k:], problem.material, 0.5e-3 * problem.diameter_mm, contact,
-                     min(timestep, 1e-4), gravity, "", "", "")
+    xml = _cable_xml(
+        points_m[k:],
+        problem.material,
+        0.5e-3 * problem.diameter_mm,
+        contact,
+        min(timestep, 1e-4),
+        gravity,
+        "",
+        "",
+        "",
+    )
     model = mujoco.MjModel.from_xml_string(xml.replace("EQUALITY", ""))
     cable_read, names = _vertex_reader(model, len(points_m) - k)
     tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, names[-1])

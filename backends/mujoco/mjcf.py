@@ -121,8 +121,7 @@ def rod_xml(model: RodModel) -> str:
       {flex}
     </body>"""
     holder = (
-        holder_geoms(model.hole, 2 * model.radius_m, model.bore_segments)
-        if model.hole is not None else ""
+        holder_geoms(model.hole, 2 * model.radius_m, model.bore_segments) if model.hole is not None else ""
     )
     return f"""<mujoco model="rodforesight">
   <compiler angle="radian"/>

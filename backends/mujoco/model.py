@@ -119,8 +119,15 @@ def build_model(task: TaskSpec, key: ModelKey, options: Any) -> BuiltModel:
     cp = contact_params(task, options)
     if rod_path() == "flexcomp":
         spec = RodModel(
-            local, tuple(held), material, rod.radius_mm * 1e-3, timestep=options.timestep,
-            gravity=task.gravity_mps2, in_gripper=True, hole=task.hole, contact=cp,
+            local,
+            tuple(held),
+            material,
+            rod.radius_mm * 1e-3,
+            timestep=options.timestep,
+            gravity=task.gravity_mps2,
+            in_gripper=True,
+            hole=task.hole,
+            contact=cp,
             bore_segments=options.bore_segments,
         )
         model = mujoco.MjModel.from_xml_string(rod_xml(spec))

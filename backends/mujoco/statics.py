@@ -33,8 +33,16 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
     gravity = (0.0, 0.0, -9.81) if problem.gravity else (0.0, 0.0, 0.0)
     timestep = max(options.timestep, 1e-3)
     if rod_path() == "flexcomp":
-        spec = RodModel(pts, tuple(pinned), problem.material, 0.5e-3 * problem.diameter_mm,
-                        timestep=timestep, gravity=gravity, in_gripper=False, hole=None)
+        spec = RodModel(
+            pts,
+            tuple(pinned),
+            problem.material,
+            0.5e-3 * problem.diameter_mm,
+            timestep=timestep,
+            gravity=gravity,
+            in_gripper=False,
+            hole=None,
+        )
         model = mujoco.MjModel.from_xml_string(rod_xml(spec))
         read = flex_reader(model)
         tip_body = int(model.flex_vertbodyid[model.flex_vertadr[0] + len(s) - 1])

@@ -34,7 +34,9 @@ STATICS_LOADS = (("aisi304", 1.0), ("al6061_t6", 0.5), ("pa66", 0.05))
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the subcommand."""
-    p = sub.add_parser("compare", help="run the same statics and insertion on several backends; write a report")
+    p = sub.add_parser(
+        "compare", help="run the same statics and insertion on several backends; write a report"
+    )
     p.add_argument("--backends", default="cosserat,exudyn,mujoco", help="comma-separated backend names")
     p.add_argument("--reference", help="backend the trajectories are compared to (default: the first)")
     p.add_argument("--out", required=True, help="report folder")
@@ -42,18 +44,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target-depth-mm", type=float, default=17.0, help="stop pushing at this depth")
     p.add_argument("--misalign-mm", type=float, default=0.3, help="radial offset left at the hand-off")
     p.add_argument("--misalign-deg", type=float, default=1.5, help="tilt (θx) left at the hand-off")
-    p.add_argument("--contact-gap-mm", type=float, default=0.02,
-                   help="geometric contact: holder gap at or below this (the same for every backend)")
-    p.add_argument("--tolerance-mm", type=float, default=0.05,
-                   help="stated pre-contact agreement tolerance on the tip trajectory")
+    p.add_argument(
+        "--contact-gap-mm",
+        type=float,
+        default=0.02,
+        help="geometric contact: holder gap at or below this (the same for every backend)",
+    )
+    p.add_argument(
+        "--tolerance-mm",
+        type=float,
+        default=0.05,
+        help="stated pre-contact agreement tolerance on the tip trajectory",
+    )
     add_case_args(p)
     add_config_args(p)
     p.set_defaults(func=run)
 
 
 # -- the action plan -------------------------------------------------------------------------------------
-def plan_actions(case: InsertionCase, length_mm: float, band_centre_mm: float, misalign_mm: float,
-                 misalign_deg: float, max_steps: int, target_depth_mm: float) -> np.ndarray:
+def plan_actions(
+    case: InsertionCase,
+    length_mm: float,
+    band_centre_mm: float,
+    misalign_mm: float,
+    misalign_deg: float,
+    max_steps: int,
+    target_depth_mm: float,
+) -> np.ndarray:
     """Open-loop actions from rigid kinematics: align to a slightly offset hand-off, then push in.
 
     Per step the rotation is at most 1° per component and the translation 1 mm (Stage 1 bounds); the
@@ -85,8 +102,14 @@ def plan_actions(case: InsertionCase, length_mm: float, band_centre_mm: float, m
 
 
 # -- a backend-independent contact measure ---------------------------------------------------------------
-def holder_gap_mm(centreline_mm: np.ndarray, radius_mm: float, hole_radius_mm: float, depth_mm: float,
-                  half_width_mm: float, resample_mm: float = 0.1) -> float:
+def holder_gap_mm(
+    centreline_mm: np.ndarray,
+    radius_mm: float,
+    hole_radius_mm: float,
+    depth_mm: float,
+    half_width_mm: float,
+    resample_mm: float = 0.1,
+) -> float:
     """Smallest surface gap between the rod (its centreline swept by the radius) and the holder.
 
     The centreline is resampled every ``resample_mm`` so that the entry edge is not missed between
@@ -95,8 +118,10 @@ def holder_gap_mm(centreline_mm: np.ndarray, radius_mm: float, hole_radius_mm: f
     c = np.asarray(centreline_mm, dtype=float)
     seg = np.diff(c, axis=0)
     n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / resample_mm).astype(int))
-    pts = np.concatenate([c[i] + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * seg[i]
-                          for i, k in enumerate(n)] + [c[-1:]])
+    pts = np.concatenate(
+        [c[i] + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * seg[i] for i, k in enumerate(n)]
+        + [c[-1:]]
+    )
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
     rho = np.hypot(x, z)
     R = hole_radius_mm
@@ -152,8 +177,16 @@ def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float, h
         contact.append(info.contact_count > 0)
         gaps.append(gap(geo))
     wall = time.perf_counter() - t0  # includes the (small) gap evaluation of every state
-    return Rollout(backend.name, np.asarray(gs), np.asarray(tips), np.asarray(ts), np.asarray(contact, bool),
-                   np.asarray(gaps), wall, failure)
+    return Rollout(
+        backend.name,
+        np.asarray(gs),
+        np.asarray(tips),
+        np.asarray(ts),
+        np.asarray(contact, bool),
+        np.asarray(gaps),
+        wall,
+        failure,
+    )
 
 
 def statics_rows(backend: Any) -> list[dict[str, Any]]:
@@ -168,12 +201,17 @@ def statics_rows(backend: Any) -> list[dict[str, Any]]:
         except CapabilityError as exc:
             rows.append({"material": mat, "force_n": force, "error": str(exc)})
             continue
-        rows.append({
-            "material": mat, "force_n": force, "closed_form_mm": closed,
-            "tip_deflection_mm": float(-r.tip_displacement_mm[2]),
-            "error_pct": 100.0 * (float(-r.tip_displacement_mm[2]) / closed - 1.0),
-            "converged": r.converged, "wall_s": r.wall_s,
-        })
+        rows.append(
+            {
+                "material": mat,
+                "force_n": force,
+                "closed_form_mm": closed,
+                "tip_deflection_mm": float(-r.tip_displacement_mm[2]),
+                "error_pct": 100.0 * (float(-r.tip_displacement_mm[2]) / closed - 1.0),
+                "converged": r.converged,
+                "wall_s": r.wall_s,
+            }
+        )
     return rows
 
 
@@ -206,7 +244,9 @@ def _fmt(v: Any, spec: str = ".3f") -> str:
     return str(v)
 
 
-def write_plots(out: Path, case_id: str, rolls: list[Rollout], ref: Rollout, push_start: int = 0) -> list[str]:
+def write_plots(
+    out: Path, case_id: str, rolls: list[Rollout], ref: Rollout, push_start: int = 0
+) -> list[str]:
     """Overlay plots: tip x / z / depth over time; radial and tilt errors (whole run, and zoomed on the
     insertion from action ``push_start`` on); the tip's deviation from the reference."""
     import matplotlib
@@ -272,16 +312,21 @@ def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float,
         lines.append(f"| {b} | " + " | ".join(cells) + f" | {wall:.1f} |")
     for cid, c in cases.items():
         lines += ["", f"## Insertion, case {cid} (reference: {c['reference']}, {c['steps']} actions)", ""]
-        lines.append("| backend | statics max abs err (%) | tip dev. pre-contact (mm) | tip dev. post-contact "
-                     "max / final (mm) | contact onset, reported / geometric (s) | min gap (mm) | "
-                     "final depth (mm) | final radial (mm) | final tilt (°) | wall (s) | real-time factor | "
-                     "failure |")
+        lines.append(
+            "| backend | statics max abs err (%) | tip dev. pre-contact (mm) | tip dev. post-contact "
+            "max / final (mm) | contact onset, reported / geometric (s) | min gap (mm) | "
+            "final depth (mm) | final radial (mm) | final tilt (°) | wall (s) | real-time factor | "
+            "failure |"
+        )
         lines.append("|---" * 12 + "|")
         for b, row in c["backends"].items():
             errs = [abs(r["error_pct"]) for r in statics.get(b, []) if "error_pct" in r]
             dev = row["deviation"]
-            post = (f"{_fmt(dev['post_contact_max_mm'])} / {_fmt(dev['post_contact_final_mm'])}"
-                    if dev["post_contact_max_mm"] is not None else "–")
+            post = (
+                f"{_fmt(dev['post_contact_max_mm'])} / {_fmt(dev['post_contact_final_mm'])}"
+                if dev["post_contact_max_mm"] is not None
+                else "–"
+            )
             lines.append(
                 f"| {b} | {_fmt(max(errs) if errs else None)} | {_fmt(dev['pre_contact_max_mm'], '.4f')} | "
                 f"{post} | {_fmt(row['contact_onset_s'], '.2f')} / {_fmt(row['geometric_onset_s'], '.2f')} | "
@@ -290,13 +335,19 @@ def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float,
                 f"{_fmt(row['real_time_factor'], '.2f')} | {row['failure'] or ''} |"
             )
         lines.append("")
-        lines.append("Reported onset: the backend's own contact flag (a barrier reports contact within its "
-                     "activation distance); geometric onset: the holder gap of the centreline, swept by the "
-                     f"radius, first at or below {gap_mm} mm, judged identically for every backend.")
+        lines.append(
+            "Reported onset: the backend's own contact flag (a barrier reports contact within its "
+            "activation distance); geometric onset: the holder gap of the centreline, swept by the "
+            f"radius, first at or below {gap_mm} mm, judged identically for every backend."
+        )
         lines.append("")
-        lines.append(f"Pre-contact tolerance {tol} mm: " + ", ".join(
-            f"{b} {'within' if (r['deviation']['pre_contact_max_mm'] or 0.0) <= tol else 'OUTSIDE'}"
-            for b, r in c["backends"].items()))
+        lines.append(
+            f"Pre-contact tolerance {tol} mm: "
+            + ", ".join(
+                f"{b} {'within' if (r['deviation']['pre_contact_max_mm'] or 0.0) <= tol else 'OUTSIDE'}"
+                for b, r in c["backends"].items()
+            )
+        )
         lines += ["", *(f"![{f}]({f})" for f in c["plots"])]
     return "\n".join(lines) + "\n"
 
@@ -319,15 +370,24 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reg = get_registry()
-        backends = {n: reg.create("backends", n, task=task, **(
-            cfg.backend.options if n == cfg.backend.type else {})) for n in names}
+        backends = {
+            n: reg.create("backends", n, task=task, **(cfg.backend.options if n == cfg.backend.type else {}))
+            for n in names
+        }
     statics = {n: statics_rows(b) for n, b in backends.items()}
     results: dict[str, Any] = {"statics": statics, "cases": {}}
     dt = task.stage2.dt_s
     for case in cases:
         t = task.with_diameter(case.diameter_mm)
-        actions = plan_actions(case, t.rod.length_mm, t.grasp.centre(case.grasp, t.rod), args.misalign_mm,
-                               args.misalign_deg, args.max_steps, args.target_depth_mm)
+        actions = plan_actions(
+            case,
+            t.rod.length_mm,
+            t.grasp.centre(case.grasp, t.rod),
+            args.misalign_mm,
+            args.misalign_deg,
+            args.max_steps,
+            args.target_depth_mm,
+        )
         rolls = {n: rollout(b, case, actions, dt, t.hole) for n, b in backends.items()}
         ref = rolls[ref_name]
         rows = {}
@@ -351,13 +411,25 @@ def run(args: argparse.Namespace) -> int:
             }
         pushes = np.flatnonzero(np.all(actions == [0.0, 0.25, 0.0, 0.0, 0.0, 0.0], axis=1))
         plots = write_plots(out, case.id, list(rolls.values()), ref, int(pushes[0]) if len(pushes) else 0)
-        results["cases"][case.id] = {"reference": ref_name, "steps": len(actions), "backends": rows,
-                                     "plots": plots, "actions": actions.tolist()}
+        results["cases"][case.id] = {
+            "reference": ref_name,
+            "steps": len(actions),
+            "backends": rows,
+            "plots": plots,
+            "actions": actions.tolist(),
+        }
     tables = {cid: {k: v for k, v in c.items()} for cid, c in results["cases"].items()}
     (out / "report.md").write_text(markdown(statics, tables, args.tolerance_mm, args.contact_gap_mm))
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
-    write_run_manifest(out, cfg, "compare", backends=names, reference=ref_name, cases=[c.id for c in cases],
-                       describe={n: b.describe() for n, b in backends.items()})
+    write_run_manifest(
+        out,
+        cfg,
+        "compare",
+        backends=names,
+        reference=ref_name,
+        cases=[c.id for c in cases],
+        describe={n: b.describe() for n, b in backends.items()},
+    )
     print((out / "report.md").read_text())
     failed = [n for c in results["cases"].values() for n, r in c["backends"].items() if r["failure"]]
     return 1 if failed else 0

@@ -197,6 +197,6 @@ def test_backends_agree_on_a_pre_contact_trajectory():
         tips[n] = np.asarray(path)
     names = list(tips)
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             dev = np.linalg.norm(tips[a] - tips[b], axis=1).max()
             assert dev < PRE_CONTACT_TOL_MM, (a, b, dev)

@@ -1,4 +1,4 @@
-"""MuJoCo backend physics: clamp placement, statics vs closed form, exact restore, hole clearance, friction."""
+"""MuJoCo backend physics: clamp placement, statics vs closed form, exact restore, clearance, friction."""
 
 import numpy as np
 import pytest

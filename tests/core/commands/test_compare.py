@@ -1,4 +1,4 @@
-"""``rodforesight compare``: the open-loop plan reaches its hand-off, and a short real run writes the report."""
+"""``rodforesight compare``: the open-loop plan reaches its hand-off; a short real run writes the report."""
 
 import json
 
@@ -28,13 +28,45 @@ def test_plan_reaches_the_misaligned_handoff_then_pushes():
 
 def test_compare_writes_report_tables_plots_and_manifest(tmp_path):
     cases = tmp_path / "cases.json"
-    cases.write_text(json.dumps({"cases": [{
-        "id": "near", "material": "aisi304", "diameter_mm": 4.0, "grasp": 2, "hole_offset_mm": [0, 0, 0],
-        "initial": {"x_mm": 0.5, "z_mm": 0.0, "d_mm": -4.0, "theta_x_deg": 1.0, "theta_z_deg": 0.0},
-        "seed": 0}]}))
+    cases.write_text(
+        json.dumps(
+            {
+                "cases": [
+                    {
+                        "id": "near",
+                        "material": "aisi304",
+                        "diameter_mm": 4.0,
+                        "grasp": 2,
+                        "hole_offset_mm": [0, 0, 0],
+                        "initial": {
+                            "x_mm": 0.5,
+                            "z_mm": 0.0,
+                            "d_mm": -4.0,
+                            "theta_x_deg": 1.0,
+                            "theta_z_deg": 0.0,
+                        },
+                        "seed": 0,
+                    }
+                ]
+            }
+        )
+    )
     out = tmp_path / "cmp"
-    rc = main(["compare", "--backends", "mujoco,exudyn", "--cases", str(cases), "--out", str(out),
-               "--max-steps", "16", "--target-depth-mm", "1"])
+    rc = main(
+        [
+            "compare",
+            "--backends",
+            "mujoco,exudyn",
+            "--cases",
+            str(cases),
+            "--out",
+            str(out),
+            "--max-steps",
+            "16",
+            "--target-depth-mm",
+            "1",
+        ]
+    )
     assert rc == 0
     report = (out / "report.md").read_text()
     assert "| mujoco |" in report and "| exudyn |" in report and "## Insertion, case near" in report
