@@ -118,6 +118,8 @@ class RodModel:
         # when False (used by the consistency tests)
         self.project_contact_hessian = True
         self.use_numba = True  # compiled element kernel (kernels.py); False: the numpy reference
+        # dynamics substeps solved entirely in numba (newton_kernel.py); False: the Python Newton loop
+        self.compiled_newton = True
 
     # ------------------------------------------------------------------ helpers
     def sample_points(self, x: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from .assembly import History, Loads, RodModel
 from .config import CosseratOptions
 from .contact import HoleGeometry, commit_friction
 from .kinematics import expm, logm
-from .solver import newton
+from .solver import compiled_supported, newton, newton_compiled
 
 
 @dataclass
@@ -317,7 +317,8 @@ class CosseratBackend(RodBackend):
             rigid[sub] = feas["feasible"]
         x0 = np.where(rigid[:, None, None], xr, hist.x)
         R0 = np.where(rigid[:, None, None, None], Rr, hist.R)
-        out = newton(
+        solve = newton_compiled if compiled_supported(model, h, loads) else newton
+        out = solve(
             model,
             x0,
             R0,

@@ -247,3 +247,87 @@ def newton(
         if not conv[i] and reason[i] is None:
             reason[i] = f"Newton did not converge in {max_iter} iterations (residual {norm[i]:.3g} N)"
     return NewtonResult(x, R, conv, iters, reason, last_info)
+
+
+_REASONS = {
+    1: "initial configuration penetrates the holder",
+    2: "non-finite residual at the start of the step",
+    3: "singular or non-finite Newton matrix (iteration {it})",
+    4: "line search found no feasible point (iteration {it})",
+    5: "the prescribed grasp motion could not be reached without penetrating the holder",
+    6: "Newton did not converge in {max_iter} iterations (residual {res:.3g} N)",
+}
+
+
+def compiled_supported(model: RodModel, dt: float | None, loads: Loads) -> bool:
+    """Whether :func:`newton_compiled` handles this solve (dynamics, compiled kernels, no dead tip loads)."""
+    return (
+        dt is not None
+        and model.use_numba
+        and model.compiled_newton
+        and model.sample_u.shape[1] == 2
+        and loads.tip_force is None
+        and loads.tip_moment is None
+        and loads.load_factor is None
+        and loads.node_force is None
+    )
+
+
+def newton_compiled(
+    model: RodModel,
+    x: np.ndarray,
+    R: np.ndarray,
+    hist: History,
+    loads: Loads,
+    dt: float,
+    max_iter: int,
+    tol: float,
+    x_target: np.ndarray,
+    R_target: np.ndarray,
+    min_alpha: float = 1.0 / 256,
+    parallel: bool = False,
+) -> NewtonResult:
+    """:func:`newton` for a backward-Euler substep with the grasp moved to its target, in one compiled call.
+
+    Same algorithm and convergence test, run per member inside numba (:mod:`.newton_kernel`); the
+    projected/exact contact Hessian switch is decided per member (in :func:`newton` by the whole batch).
+    """
+    from .newton_kernel import NPAR, solve_batch
+
+    sec, mt, h = model.section, model.material, model.hole
+    par = np.zeros(NPAR)
+    par[:9] = (mt.young, mt.hardening_modulus, mt.yield_stress, sec.GA, sec.GJ, 1e-6 * model.length, 1e-6, dt,
+               model.damping)  # fmt: skip
+    par[9:12] = model.gravity
+    if h is not None:
+        par[12:21] = (h.hole_radius, h.depth, h.half_width, h.rod_radius, model.contact_k, model.ghat,
+                      model.friction_k, model.mu_s, model.mu_d)  # fmt: skip
+    par[21:25] = (model.length, float(np.mean(model.ell)), tol, min_alpha)
+    nl = hist.normal_lag if model.friction else np.zeros_like(hist.normal_lag)
+    slip = hist.slipping if hist.slipping is not None else np.zeros(hist.normal_lag.shape, bool)
+    c = np.ascontiguousarray
+    args = (
+        c(x, float), c(R, float), c(x_target, float), c(R_target, float), c(loads.fixed),
+        c(hist.x), c(hist.R), c(hist.v), c(hist.w), c(hist.eps_p), c(hist.stretch), c(nl), c(slip),
+        model.ell, model.xi0, sec.fibres.x, sec.fibres.z, sec.fibres.w, model.mass, model.rot_inertia, par,
+        bool(sec.plastic), bool(model.friction), h is not None, BW, bool(model.project_contact_hessian), int(max_iter),
+    )  # fmt: skip
+    xo, Ro, conv, iters, code, resid, eps, fn, sliding, nrm, pts, anchors, fsum, gmin, count = solve_batch(
+        args, model.S, parallel
+    )
+    reason: list[str | None] = [
+        None if k == 0 else _REASONS[int(k)].format(it=int(it), max_iter=max_iter, res=r)
+        for k, it, r in zip(code, iters, resid, strict=True)
+    ]
+    info = {
+        "eps_p": eps,
+        "min_gap": gmin,
+        "contact_force": fsum,
+        "contact_count": count,
+        "fn": fn,
+        "sliding": sliding,
+        "normal": nrm,
+        "points": pts,
+        "anchors": anchors,
+    }
+    return NewtonResult(xo, Ro, conv.copy(), iters, reason, info)

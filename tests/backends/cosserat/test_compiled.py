@@ -46,3 +46,55 @@ def test_numba_and_numpy_paths_give_the_same_residual_matrix_and_diagnostics(dt)
         assert np.allclose(i1[k], i2[k], rtol=1e-9, atol=1e-12), k
     assert np.array_equal(i1["sliding"], i2["sliding"])
     assert np.array_equal(i1["feasible"], i2["feasible"])
+
+
+def test_banded_solve_matches_lapack_with_pivoting():
+    from scipy.linalg import solve_banded
+
+    from rodforesight.backends.cosserat.newton_kernel import banded_solve
+
+    rng = np.random.default_rng(3)
+    n, bw = 60, 5
+    A = np.zeros((n, n))
+    for i in range(n):
+        for j in range(max(0, i - bw), min(n, i + bw + 1)):
+            A[i, j] = rng.normal()
+    A[np.arange(n), np.arange(n)] *= 1e-3  # small diagonal: rows must be swapped
+    ab = np.zeros((2 * bw + 1, n))
+    for i in range(n):
+        for j in range(max(0, i - bw), min(n, i + bw + 1)):
+            ab[bw + i - j, j] = A[i, j]
+    b = rng.normal(size=n)
+    y, ok = banded_solve(ab, b, bw)
+    assert ok
+    assert np.allclose(y, solve_banded((bw, bw), ab, b), rtol=1e-9, atol=1e-12)
+    ab[:, 7] = 0.0  # a zero column: singular
+    assert not banded_solve(ab, b, bw)[1]
+
+
+def test_compiled_newton_commits_the_same_states_as_the_python_newton():
+    from rodforesight.core.cases import InsertionCase
+    from rodforesight.core.registry import get_registry
+
+    be = get_registry().create("backends", "cosserat")
+    c = be.reset(InsertionCase("t", "aisi304", 4.0, 2, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 4.0, 0.0)))
+    for _ in range(40):  # lean on the entry edge and the bore
+        c, info = be.step(c, np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0]))
+        assert info.converged
+    assert info.contact_count > 0
+    acts = np.array([[0.05, 0.3, -0.1, 0.2, -0.3, 0.1], [-0.1, 0.2, 0.1, -0.3, 0.2, -0.2]])
+    model = be.model("aisi304", 4.0)
+    outs = []
+    for compiled in (True, False):
+        model.compiled_newton = compiled
+        outs.append([be.step(c, a) for a in acts] + be.step_batch([c, c], acts))
+    model.compiled_newton = True
+    for (s1, i1), (s2, i2) in zip(*outs, strict=True):
+        assert i1.converged and i2.converged
+        assert i1.newton_iterations == i2.newton_iterations
+        assert np.abs(s1.x - s2.x).max() < 1e-12  # m
+        assert np.abs(s1.R - s2.R).max() < 1e-10
+        assert np.abs(s1.normal_lag - s2.normal_lag).max() < 1e-6  # N
+        assert np.abs(s1.stretch - s2.stretch).max() < 1e-12
+        assert np.array_equal(s1.slipping, s2.slipping)
+        assert np.allclose(i1.contact_force_n, i2.contact_force_n, atol=1e-6)
