@@ -4,12 +4,16 @@ The same mathematics as :mod:`.kinematics` and :mod:`.section` (which stay as th
 reference and are tested against this kernel), written as scalar loops so that one call handles a
 whole batch of rods without numpy's per-operation overhead. ``cache=True`` keeps the compiled code
 between processes.
+
+The last section solves a whole backward-Euler substep (Newton, banded LU, line search) per member in
+one call. It lives in this file on purpose: numba's cache is invalidated per source file and does not
+follow calls into other modules, so a solver compiled elsewhere could keep a stale copy of these kernels.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True)
@@ -86,6 +90,23 @@ def logm3(R):
 
 
 @njit(cache=True)
+def _logm3_s(R):
+    """:func:`logm3` as three scalars (no allocation except near π)."""
+    cos = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5
+    cos = min(1.0, max(-1.0, cos))
+    th = np.arccos(cos)
+    w0, w1, w2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    if th < 1e-4:
+        f = 0.5 + th * th / 12.0
+    elif th > np.pi - 1e-3:
+        v = logm3(R)
+        return v[0], v[1], v[2]
+    else:
+        f = th / (2.0 * np.sin(th))
+    return f * w0, f * w1, f * w2
+
+
+@njit(cache=True)
 def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
     """Stress resultants [6], tangent [6, 6] (if ``want_D``), updated fibre plastic strains, energy density."""
     nf = fx.shape[0]
@@ -136,12 +157,123 @@ def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
 
 
 @njit(cache=True)
+def _section_sums(fx, fz, fw):
+    """Fibre sums Σw, Σw b1, Σw b2, Σw b1², Σw b1 b2, Σw b2² (b1 = −z, b2 = x) and the largest fibre radius."""
+    sums = np.zeros(6)
+    rmax = 0.0
+    for f in range(fx.shape[0]):
+        w, b1, b2 = fw[f], -fz[f], fx[f]
+        sums[0] += w
+        sums[1] += w * b1
+        sums[2] += w * b2
+        sums[3] += w * b1 * b1
+        sums[4] += w * b1 * b2
+        sums[5] += w * b2 * b2
+        rmax = max(rmax, np.sqrt(fx[f] * fx[f] + fz[f] * fz[f]))
+    return sums, rmax
+
+
+@njit(cache=True)
+def _section_into(st, ep_old, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D, sums, rmax, sig, D, ep_new):
+    """:func:`section` writing into ``sig``, ``D``, ``ep_new``; returns the energy density.
+
+    An element whose fibres are all free of plastic strain and certainly below yield (|ε| ≤ |ε_a| +
+    r_max |κ| bounds every fibre strain) uses the fibre sums in closed form instead of the fibre loop.
+    """
+    nf = fx.shape[0]
+    for i in range(6):
+        sig[i] = 0.0
+    if want_D:
+        for i in range(6):
+            for j in range(6):
+                D[i, j] = 0.0
+        D[0, 0] = GA
+        D[2, 2] = GA
+        D[4, 4] = GJ
+    energy = 0.5 * GA * (st[0] ** 2 + st[2] ** 2) + 0.5 * GJ * st[4] ** 2
+    sig[0] = GA * st[0]
+    sig[2] = GA * st[2]
+    sig[4] = GJ * st[4]
+    elastic = True
+    for f in range(nf):
+        if ep_old[f] != 0.0:
+            elastic = False
+            break
+    if elastic and plastic:
+        bound = abs(st[1]) + rmax * np.sqrt(st[3] * st[3] + st[5] * st[5])
+        elastic = E * bound * (1.0 + 1e-12) - sy <= 1e-9 * sy
+    if elastic:
+        s1, s3, s5 = st[1], st[3], st[5]
+        a0, a1, a2, a11, a12, a22 = sums[0], sums[1], sums[2], sums[3], sums[4], sums[5]
+        sig[1] = E * (a0 * s1 + a1 * s3 + a2 * s5)
+        sig[3] = E * (a1 * s1 + a11 * s3 + a12 * s5)
+        sig[5] = E * (a2 * s1 + a12 * s3 + a22 * s5)
+        energy += 0.5 * (s1 * sig[1] + s3 * sig[3] + s5 * sig[5])
+        for f in range(nf):
+            ep_new[f] = 0.0
+        if want_D:
+            D[1, 1], D[1, 3], D[1, 5] = E * a0, E * a1, E * a2
+            D[3, 3], D[3, 5], D[5, 5] = E * a11, E * a12, E * a22
+            D[3, 1], D[5, 1], D[5, 3] = D[1, 3], D[1, 5], D[3, 5]
+        return energy
+    Et_ = E * H / (E + H)
+    for f in range(nf):
+        b1, b2 = -fz[f], fx[f]
+        eps = st[1] + st[5] * fx[f] - st[3] * fz[f]
+        s_tr = E * (eps - ep_old[f])
+        et = E
+        dep = 0.0
+        if plastic:
+            xi = s_tr - H * ep_old[f]
+            over = abs(xi) - sy
+            if over > 1e-9 * sy:  # on the yield surface at the start of a step: elastic tangent
+                dep = over / (E + H) * (1.0 if xi > 0 else -1.0)
+                et = Et_
+        sv = s_tr - E * dep
+        ep = ep_old[f] + dep
+        ep_new[f] = ep
+        w = fw[f]
+        energy += w * (0.5 * E * (eps - ep) ** 2)
+        if plastic:
+            energy += w * (0.5 * H * ep * ep + sy * abs(dep))
+        sig[1] += w * sv
+        sig[3] += w * sv * b1
+        sig[5] += w * sv * b2
+        if want_D:
+            we = w * et
+            D[1, 1] += we
+            D[1, 3] += we * b1
+            D[1, 5] += we * b2
+            D[3, 3] += we * b1 * b1
+            D[3, 5] += we * b1 * b2
+            D[5, 5] += we * b2 * b2
+    if want_D:
+        D[3, 1], D[5, 1], D[5, 3] = D[1, 3], D[1, 5], D[3, 5]
+    return energy
+
+
+@njit(cache=True, inline="always")
+def _skew_i(v0, v1, v2, K):
+    K[0, 0], K[0, 1], K[0, 2] = 0.0, -v2, v1
+    K[1, 0], K[1, 1], K[1, 2] = v2, 0.0, -v0
+    K[2, 0], K[2, 1], K[2, 2] = -v1, v0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _mtm_i(A, B, C):  # C = Aᵀ B
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
+
+
+@njit(cache=True)
 def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_K, h_t, h_r):
     """Forces [b, E, 12], tangents [b, E, 12, 12] (if ``want_K``), strains, stresses, plastic strains
     and the stored + dissipated energy [b] of every element of a batch of rods.
 
     K = ℓ Bᵀ D B (D the consistent section tangent) + the geometric part ∂(ℓ Bᵀ)/∂q σ, analytic in
     the translation columns and by forward differences of the exact B in the rotation columns.
+    Allocation-free inside the element loop (scratch arrays).
     """
     nb, n = x.shape[0], x.shape[1]
     ne = n - 1
@@ -153,7 +285,12 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
     ep_out = np.zeros((nb, ne, nf))
     energy = np.zeros(nb)
     scale = np.zeros(nb)
+    sums, rmax = _section_sums(fx, fz, fw)
     xi = np.empty(6)
+    st = np.empty(6)
+    sig = np.empty(6)
+    D = np.empty((6, 6))
+    DB = np.empty((6, 12))
     B = np.empty((6, 12))
     C = np.empty((3, 3))
     Hc = np.empty((3, 3))
@@ -164,16 +301,22 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
     W = np.empty((8, 3, 3))
     Ep = np.empty((3, 3))
     Rp = np.empty((3, 3))
+    G = np.empty((12, 3, 3))  # geometric-part scratch
+    Gfd = np.empty((12, 3))
+    Nx, Ga, Gb, Dx, DN, HtDN, HmX, Mx, HtMx, Jx = G[0], G[1], G[2], G[3], G[4], G[5], G[6], G[7], G[8], G[9]
     for ib in range(nb):
         ft, fr = 0.0, 0.0
         for e in range(ne):
             L = ell[e]
             strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], R[ib, e + 1], L, xi, B, C, Hc, W)
-            st = xi - xi0[e]
-            sig, D, ep, en = section(st, eps_p[ib, e], fx, fz, fw, E, H, sy, GA, GJ, plastic, want_K)
-            strain_out[ib, e] = st
-            stress_out[ib, e] = sig
-            ep_out[ib, e] = ep
+            for i in range(6):
+                st[i] = xi[i] - xi0[e, i]
+            en = _section_into(
+                st, eps_p[ib, e], fx, fz, fw, E, H, sy, GA, GJ, plastic, want_K, sums, rmax, sig, D, ep_out[ib, e]
+            )
+            for i in range(6):
+                strain_out[ib, e, i] = st[i]
+                stress_out[ib, e, i] = sig[i]
             energy[ib] += en * L
             for p in range(12):
                 acc = 0.0
@@ -184,80 +327,86 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
                     ft = max(ft, abs(fe[ib, e, p]))
                 else:
                     fr = max(fr, abs(fe[ib, e, p]))
-            if want_K:
-                # material part ℓ Bᵀ D B
-                DB = np.zeros((6, 12))
-                for i in range(6):
-                    for q in range(12):
-                        acc = 0.0
-                        for k in range(6):
-                            acc += D[i, k] * B[k, q]
-                        DB[i, q] = acc
+            if not want_K:
+                continue
+            K = Ke[ib, e]
+            # material part ℓ Bᵀ D B (D couples only 1, 3, 5 beyond its diagonal; the product is symmetric)
+            for q in range(12):
+                DB[0, q] = D[0, 0] * B[0, q]
+                DB[2, q] = D[2, 2] * B[2, q]
+                DB[4, q] = D[4, 4] * B[4, q]
+                b1, b3, b5 = B[1, q], B[3, q], B[5, q]
+                DB[1, q] = D[1, 1] * b1 + D[1, 3] * b3 + D[1, 5] * b5
+                DB[3, q] = D[3, 1] * b1 + D[3, 3] * b3 + D[3, 5] * b5
+                DB[5, q] = D[5, 1] * b1 + D[5, 3] * b3 + D[5, 5] * b5
+            for p in range(12):
+                for q in range(p, 12):
+                    acc = 0.0
+                    for k in range(6):
+                        acc += B[k, p] * DB[k, q]
+                    K[p, q] = acc * L
+                    K[q, p] = acc * L
+            # geometric part, translation columns (analytic): f_θa = (I − Hc)ᵀ (n × dr), f_θb = Hcᵀ (n × dr)
+            # with n = C σ_Γ, so ∂/∂x_b = [(I − Hc)ᵀ; Hcᵀ] [n]× and ∂/∂x_a is its negative
+            n0 = C[0, 0] * sig[0] + C[0, 1] * sig[1] + C[0, 2] * sig[2]
+            n1 = C[1, 0] * sig[0] + C[1, 1] * sig[1] + C[1, 2] * sig[2]
+            n2 = C[2, 0] * sig[0] + C[2, 1] * sig[1] + C[2, 2] * sig[2]
+            _skew_i(n0, n1, n2, Nx)
+            _mtm_i(Hc, Nx, Gb)  # Hcᵀ [n]×
+            for i in range(3):
+                for j in range(3):
+                    Ga[i, j] = Nx[i, j] - Gb[i, j]  # (I − Hc)ᵀ [n]×
+            for i in range(3):
+                for j in range(3):
+                    K[3 + i, 6 + j] += Ga[i, j]
+                    K[3 + i, j] -= Ga[i, j]
+                    K[9 + i, 6 + j] += Gb[i, j]
+                    K[9 + i, j] -= Gb[i, j]
+            # geometric part, θ_b columns: forward differences of Bᵀσ at fixed σ (exact B)
+            for c in range(3):
+                _expm_i(h_r if c == 0 else 0.0, h_r if c == 1 else 0.0, h_r if c == 2 else 0.0, Ep)
+                _mm_i(Ep, R[ib, e + 1], Rp)
+                strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, L, xi2, B2, C2, H2, W)
                 for p in range(12):
-                    for q in range(12):
-                        acc = 0.0
-                        for k in range(6):
-                            acc += B[k, p] * DB[k, q]
-                        Ke[ib, e, p, q] = acc * L
-                # geometric part, translation columns (analytic): f_θa = (I − Hc)ᵀ (n × dr), f_θb = Hcᵀ (n × dr)
-                # with n = C σ_Γ, so ∂/∂x_b = [(I − Hc)ᵀ; Hcᵀ] [n]× and ∂/∂x_a is its negative
-                nvec = np.zeros(3)
-                for i in range(3):
-                    nvec[i] = C[i, 0] * sig[0] + C[i, 1] * sig[1] + C[i, 2] * sig[2]
-                Nx = _skew(nvec)
-                Ga = _mtm(-Hc, Nx) + Nx  # (I − Hc)ᵀ [n]×
-                Gb = _mtm(Hc, Nx)
-                for i in range(3):
-                    for j in range(3):
-                        Ke[ib, e, 3 + i, 6 + j] += Ga[i, j]
-                        Ke[ib, e, 3 + i, j] -= Ga[i, j]
-                        Ke[ib, e, 9 + i, 6 + j] += Gb[i, j]
-                        Ke[ib, e, 9 + i, j] -= Gb[i, j]
-                # geometric part, θ_b columns: forward differences of Bᵀσ at fixed σ (exact B)
-                Gb_fd = np.zeros((12, 3))
+                    acc = 0.0
+                    for k in range(6):
+                        acc += (B2[k, p] - B[k, p]) * sig[k]
+                    Gfd[p, c] = acc * L / h_r
+            # θ_a columns from the rotation of both frames together (analytic): the strain is unchanged
+            # and C → e^ω C, Jinv → Jinv e^{−ω}, Hc → e^ω Hc e^{−ω}; with n = Cσ_Γ, m = n × dr and
+            # j = Jinvᵀσ_κ the derivative of f = ℓBᵀσ along ω is, per row block,
+            #   x_a: [n]×,  x_b: −[n]×,
+            #   θ_a: (I − Hcᵀ)[dr]×[n]× + [Hcᵀm]× − Hcᵀ[m]× + [j]×,  θ_b: the Hc terms negated, −[j]×
+            # and ∂f/∂θ_a = (that) − ∂f/∂θ_b.
+            d0 = x[ib, e + 1, 0] - x[ib, e, 0]
+            d1 = x[ib, e + 1, 1] - x[ib, e, 1]
+            d2 = x[ib, e + 1, 2] - x[ib, e, 2]
+            m0, m1, m2 = n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0
+            j0 = B[3, 9] * L * sig[3] + B[4, 9] * L * sig[4] + B[5, 9] * L * sig[5]
+            j1 = B[3, 10] * L * sig[3] + B[4, 10] * L * sig[4] + B[5, 10] * L * sig[5]
+            j2 = B[3, 11] * L * sig[3] + B[4, 11] * L * sig[4] + B[5, 11] * L * sig[5]
+            _skew_i(d0, d1, d2, Dx)
+            _mm_i(Dx, Nx, DN)  # [dr]×[n]×
+            _mtm_i(Hc, DN, HtDN)  # Hcᵀ[dr]×[n]×
+            h0 = Hc[0, 0] * m0 + Hc[1, 0] * m1 + Hc[2, 0] * m2
+            h1 = Hc[0, 1] * m0 + Hc[1, 1] * m1 + Hc[2, 1] * m2
+            h2 = Hc[0, 2] * m0 + Hc[1, 2] * m1 + Hc[2, 2] * m2
+            _skew_i(h0, h1, h2, HmX)
+            _skew_i(m0, m1, m2, Mx)
+            _mtm_i(Hc, Mx, HtMx)
+            _skew_i(j0, j1, j2, Jx)
+            for i in range(3):
                 for c in range(3):
-                    _expm_i(h_r if c == 0 else 0.0, h_r if c == 1 else 0.0, h_r if c == 2 else 0.0, Ep)
-                    _mm_i(Ep, R[ib, e + 1], Rp)
-                    strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, L, xi2, B2, C2, H2, W)
-                    for p in range(12):
-                        acc = 0.0
-                        for k in range(6):
-                            acc += (B2[k, p] - B[k, p]) * sig[k]
-                        Gb_fd[p, c] = acc * L / h_r
-                # θ_a columns from the rotation of both frames together (analytic): the strain is unchanged
-                # and C → e^ω C, Jinv → Jinv e^{−ω}, Hc → e^ω Hc e^{−ω}; with n = Cσ_Γ, m = n × dr and
-                # j = Jinvᵀσ_κ the derivative of f = ℓBᵀσ along ω is, per row block,
-                #   x_a: [n]×,  x_b: −[n]×,
-                #   θ_a: (I − Hcᵀ)[dr]×[n]× + [Hcᵀm]× − Hcᵀ[m]× + [j]×,  θ_b: the Hc terms negated, −[j]×
-                # and ∂f/∂θ_a = (that) − ∂f/∂θ_b.
-                d0 = x[ib, e + 1, 0] - x[ib, e, 0]
-                d1 = x[ib, e + 1, 1] - x[ib, e, 1]
-                d2 = x[ib, e + 1, 2] - x[ib, e, 2]
-                m = np.array([nvec[1] * d2 - nvec[2] * d1, nvec[2] * d0 - nvec[0] * d2, nvec[0] * d1 - nvec[1] * d0])
-                jv = np.zeros(3)
-                for i in range(3):
-                    jv[i] = B[3, 9 + i] * L * sig[3] + B[4, 9 + i] * L * sig[4] + B[5, 9 + i] * L * sig[5]
-                Dx = _skew(np.array([d0, d1, d2]))
-                DN = _mm(Dx, Nx)  # [dr]×[n]×
-                HtDN = _mtm(Hc, DN)  # Hcᵀ[dr]×[n]×
-                Hm = np.zeros(3)
-                for i in range(3):
-                    Hm[i] = Hc[0, i] * m[0] + Hc[1, i] * m[1] + Hc[2, i] * m[2]
-                HmX = _skew(Hm)
-                HtMx = _mtm(Hc, _skew(m))
-                Jx = _skew(jv)
-                for i in range(3):
-                    for c in range(3):
-                        Ke[ib, e, i, 3 + c] += Nx[i, c] - Gb_fd[i, c]
-                        Ke[ib, e, 6 + i, 3 + c] += -Nx[i, c] - Gb_fd[6 + i, c]
-                        hc_terms = HmX[i, c] - HtMx[i, c]
-                        rig_a = DN[i, c] - HtDN[i, c] + hc_terms + Jx[i, c]
-                        rig_b = HtDN[i, c] - hc_terms - Jx[i, c]
-                        Ke[ib, e, 3 + i, 3 + c] += rig_a - Gb_fd[3 + i, c]
-                        Ke[ib, e, 9 + i, 3 + c] += rig_b - Gb_fd[9 + i, c]
-                for p in range(12):
-                    for c in range(3):
-                        Ke[ib, e, p, 9 + c] += Gb_fd[p, c]
+                    K[i, 3 + c] += Nx[i, c] - Gfd[i, c]
+                    K[6 + i, 3 + c] += -Nx[i, c] - Gfd[6 + i, c]
+                    hc_terms = HmX[i, c] - HtMx[i, c]
+                    rig_a = DN[i, c] - HtDN[i, c] + hc_terms + Jx[i, c]
+                    rig_b = HtDN[i, c] - hc_terms - Jx[i, c]
+                    K[3 + i, 3 + c] += rig_a - Gfd[3 + i, c]
+                    K[9 + i, 3 + c] += rig_b - Gfd[9 + i, c]
+            for p in range(12):
+                for c in range(3):
+                    K[p, 9 + c] += Gfd[p, c]
         scale[ib] = ft + fr / (ell.sum() / ne)
     return fe, Ke, strain_out, stress_out, ep_out, energy, scale
 
@@ -295,6 +444,38 @@ def _edge_gap(p, Rh, r):
     # Hessian = (t tᵀ + (1 − R/ρ) e_φ e_φᵀ)/|q|; its negative semidefinite part (see _point)
     Hn = (min(0.0, 1.0 - Rh / max(rho, 1e-9)) / dq) * _outer(ephi, ephi)
     return dq - r, nq, H / dq, Hn
+
+
+@njit(cache=True)
+def _edge_gap_value(p, Rh, r):
+    """The gap of :func:`_edge_gap` alone (same arithmetic, no allocation)."""
+    rho = np.sqrt(p[0] * p[0] + p[2] * p[2])
+    if rho < 1e-12:
+        e0, e2 = 1.0, 0.0
+    else:
+        e0, e2 = p[0] / rho, p[2] / rho
+    q0, q1, q2 = p[0] - Rh * e0, p[1] - Rh * 0.0, p[2] - Rh * e2
+    return max(np.sqrt(q0**2 + q1**2 + q2**2), 1e-12) - r
+
+
+@njit(cache=True)
+def _surface_gap_value(p, Rh, depth, hw, r):
+    """The gap of :func:`_surface_gap` alone (same arithmetic, no allocation)."""
+    rho = np.sqrt(p[0] * p[0] + p[2] * p[2])
+    y = p[1]
+    inside_r = rho < Rh
+    front = y < 0
+    in_block = abs(p[0]) <= hw and abs(p[2]) <= hw
+    if inside_r and not front:
+        gb, gd = Rh - rho, depth - y
+        return gb - r if gb <= gd else gd - r
+    if inside_r and front:
+        return _edge_gap_value(p, Rh, r)
+    if in_block and front:
+        return -y - r
+    if in_block:
+        return -min(rho - Rh, y) - 1e-9 - r
+    return np.inf
 
 
 @njit(cache=True)
@@ -419,26 +600,30 @@ def contact(
     gmin = np.full(nb, np.inf)
     feas = np.ones(nb, np.bool_)
     count = np.zeros(nb, np.int64)
+    p = np.empty(3)
+    pn = np.empty(3)
     for ib in range(nb):
         for s in range(S):
             if s < n:  # node sample, attached to element min(s, ne - 1)
                 e = min(s, ne - 1)
                 u = 0.0 if s < ne else 1.0
-                p = x[ib, s].copy()
-                pn = xn[ib, s].copy()
-                g, nv, Hg, Hn = _surface_gap(p, Rh, depth, hw, r)
+                for i in range(3):
+                    p[i] = x[ib, s, i]
+                    pn[i] = xn[ib, s, i]
             else:
                 e = s - n
                 u = _edge_closest(x[ib, e], x[ib, e + 1], Rh)
-                p = (1 - u) * x[ib, e] + u * x[ib, e + 1]
-                pn = (1 - u) * xn[ib, e] + u * xn[ib, e + 1]
-                g, nv, Hg, Hn = _edge_gap(p, Rh, r)
+                for i in range(3):
+                    p[i] = (1 - u) * x[ib, e, i] + u * x[ib, e + 1, i]
+                    pn[i] = (1 - u) * xn[ib, e, i] + u * xn[ib, e + 1, i]
+            # the gap alone first (no allocation): most points are far from the holder
+            g = _surface_gap_value(p, Rh, depth, hw, r) if s < n else _edge_gap_value(p, Rh, r)
             free = not (fixed[ib, e] and fixed[ib, e + 1])
             p_out[ib, s] = p
-            n_out[ib, s] = nv
             g_out[ib, s] = g if free else np.inf
             if not free:
-                a_out[ib, s] = pn - stretch[ib, s]
+                for i in range(3):
+                    a_out[ib, s, i] = pn[i] - stretch[ib, s, i]
                 continue
             if g < gmin[ib]:
                 gmin[ib] = g
@@ -447,8 +632,14 @@ def contact(
                 energy[ib] = np.inf
                 continue
             if g >= ghat and normal_lag[ib, s] <= 0:
-                a_out[ib, s] = pn - stretch[ib, s]
+                for i in range(3):
+                    a_out[ib, s, i] = pn[i] - stretch[ib, s, i]
                 continue
+            if s < n:
+                g, nv, Hg, Hn = _surface_gap(p, Rh, depth, hw, r)
+            else:
+                g, nv, Hg, Hn = _edge_gap(p, Rh, r)
+            n_out[ib, s] = nv
             f, H, en, fnv, sliding, d1, anchor = _point(
                 p,
                 pn,
@@ -641,14 +832,13 @@ def strain_and_B_into(xa, xb, Ra, Rb, ell, xi, B, C, Hc, W):
     for i in range(3):
         for j in range(3):
             Q[i, j] = Ra[0, i] * Rb[0, j] + Ra[1, i] * Rb[1, j] + Ra[2, i] * Rb[2, j]
-    psi = logm3(Q)
-    p0, p1, p2 = psi[0], psi[1], psi[2]
+    p0, p1, p2 = _logm3_s(Q)
     _expm_i(0.5 * p0, 0.5 * p1, 0.5 * p2, E2)
     _mm_i(Ra, E2, C)
     d0, d1, d2 = xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]
     for i in range(3):
         xi[i] = (C[0, i] * d0 + C[1, i] * d1 + C[2, i] * d2) / ell
-        xi[3 + i] = psi[i] / ell
+    xi[3], xi[4], xi[5] = p0 / ell, p1 / ell, p2 / ell
     th = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
     if th < 1e-3:
         dl = 1.0 / 12.0 + th * th / 720.0
@@ -684,3 +874,392 @@ def strain_and_B_into(xa, xb, Ra, Rb, ell, xi, B, C, Hc, W):
             B[3 + i, 6 + j] = 0.0
             B[3 + i, 3 + j] = -Jinv[i, j] * inv
             B[3 + i, 9 + j] = Jinv[i, j] * inv
+
+
+# ---------------------------------------------------------------------------------------------- Newton
+# The same algorithm as :func:`.solver.newton` (which stays the reference and serves statics and the numpy
+# path): residual and banded Newton matrix from the kernels above, a banded LU solve with partial
+# pivoting, the feasibility-preserving backtracking line search with Levenberg–Marquardt fallback and the
+# same convergence test, but per member and entirely compiled, so one substep of a whole batch is one
+# Python→numba call. Members are independent; the parallel variant spreads them over numba threads.
+# model parameters packed into one float array (index names)
+P_E, P_H, P_SY, P_GA, P_GJ, P_HT, P_HR, P_DT, P_DAMP = 0, 1, 2, 3, 4, 5, 6, 7, 8
+P_G0 = 9  # gravity 9, 10, 11
+P_RH, P_DEPTH, P_HW, P_R, P_K, P_GHAT, P_KT, P_MUS, P_MUD = 12, 13, 14, 15, 16, 17, 18, 19, 20
+P_LEN, P_ELL, P_TOL, P_MINALPHA = 21, 22, 23, 24
+NPAR = 25
+
+# reason codes of a member that did not converge
+OK, START_INFEASIBLE, START_NONFINITE, SINGULAR, NO_FEASIBLE, BAND_PENDING, MAX_ITER = 0, 1, 2, 3, 4, 5, 6
+
+
+@njit(cache=True)
+def banded_solve(ab, rhs, bw):
+    """Solve A y = rhs for A in LAPACK band storage ab[bw + i − j, j] (bw sub- and superdiagonals).
+
+    Gaussian elimination with partial pivoting (as ``gbsv``); returns (y, ok) with ok False for a
+    non-finite or exactly singular matrix.
+    """
+    n = rhs.shape[0]
+    w = 3 * bw + 1
+    A = np.zeros((n, w))  # A[i, j − i + bw] = A_ij for j in [i − bw, i + 2 bw]
+    for j in range(n):
+        for i in range(max(0, j - bw), min(n, j + bw + 1)):
+            v = ab[bw + i - j, j]
+            if not np.isfinite(v):
+                return rhs.copy(), False
+            A[i, j - i + bw] = v
+    y = rhs.copy()
+    for i in range(n):
+        if not np.isfinite(y[i]):
+            return y, False
+    for k in range(n):
+        last = min(n - 1, k + bw)
+        p = k
+        big = abs(A[k, bw])
+        for i in range(k + 1, last + 1):
+            v = abs(A[i, k - i + bw])
+            if v > big:
+                big, p = v, i
+        if big == 0.0:
+            return y, False
+        jend = min(n - 1, k + 2 * bw)
+        if p != k:
+            for j in range(k, jend + 1):
+                t = A[k, j - k + bw]
+                A[k, j - k + bw] = A[p, j - p + bw]
+                A[p, j - p + bw] = t
+            t = y[k]
+            y[k] = y[p]
+            y[p] = t
+        piv = A[k, bw]
+        for i in range(k + 1, last + 1):
+            lik = A[i, k - i + bw] / piv
+            if lik != 0.0:
+                for j in range(k + 1, jend + 1):
+                    A[i, j - i + bw] -= lik * A[k, j - k + bw]
+                y[i] -= lik * y[k]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for j in range(i + 1, min(n - 1, i + 2 * bw) + 1):
+            acc -= A[i, j - i + bw] * y[j]
+        y[i] = acc / A[i, bw]
+    return y, True
+
+
+@njit(cache=True)
+def _evaluate(x, R, M, want_K, project):
+    """Residual [6n], band matrix (or a dummy), energy, feasibility, free gaps [S], force scale and the
+    diagnostics (plastic strains, normal forces, sliding, normals, points, anchors, contact force sum,
+    minimum gap, active count) of one rod; the dynamics case of :meth:`.assembly.RodModel.evaluate`.
+
+    ``M`` = (xh, Rh, vh, wh, eps_p, stretch, nl, slip, fixed, ell, xi0, fx, fz, fw, mass, rot_inertia, par,
+    plastic, friction, has_hole, bw): the committed state, prescribed nodes and model of the rod.
+    """
+    xh, Rh, vh, wh, eps_p, stretch, nl, slip, fixed = M[0], M[1], M[2], M[3], M[4], M[5], M[6], M[7], M[8]
+    ell, xi0, fx, fz, fw, mass, rot_inertia, par = M[9], M[10], M[11], M[12], M[13], M[14], M[15], M[16]
+    plastic, friction, has_hole, bw = M[17], M[18], M[19], M[20]
+    n = x.shape[0]
+    ne = n - 1
+    S = n + ne
+    x1 = x.reshape((1, n, 3))
+    R1 = R.reshape((1, n, 3, 3))
+    fe, Ke, _, _, eps_new, e_el, scale = elements(
+        x1, R1, ell, xi0, eps_p.reshape((1, ne, eps_p.shape[1])), fx, fz, fw, par[P_E], par[P_H], par[P_SY],
+        par[P_GA], par[P_GJ], plastic, want_K, par[P_HT], par[P_HR],
+    )  # fmt: skip
+    dt, damp = par[P_DT], par[P_DAMP]
+    F = np.zeros((n, 6))
+    for e in range(ne):
+        for i in range(6):
+            F[e, i] += fe[0, e, i]
+            F[e + 1, i] += fe[0, e, 6 + i]
+    energy = e_el[0]
+    for k in range(n):
+        for i in range(3):
+            energy -= mass[k] * x[k, i] * par[P_G0 + i]
+            F[k, i] -= mass[k] * par[P_G0 + i]
+    Fi, ei, Is = inertia(
+        x1, R1, xh.reshape((1, n, 3)), Rh.reshape((1, n, 3, 3)), vh.reshape((1, n, 3)), wh.reshape((1, n, 3)),
+        mass, rot_inertia, dt, damp,
+    )  # fmt: skip
+    for k in range(n):
+        for i in range(6):
+            F[k, i] += Fi[0, k, i]
+    energy += ei[0]
+    feasible = True
+    gfree = np.full(S, np.inf)
+    fn = np.zeros(S)
+    sliding = np.zeros(S, np.bool_)
+    nrm = np.zeros((S, 3))
+    pts = np.zeros((S, 3))
+    anchors = np.zeros((S, 3))
+    fsum = np.zeros(3)
+    gmin = np.inf
+    count = 0
+    if has_hole:
+        Fn, Kc, ec, g_o, fn_o, sl_o, n_o, p_o, a_o, fs_o, gm_o, fe_o, cnt = contact(
+            x1, xh.reshape((1, n, 3)), stretch.reshape((1, S, 3)), nl.reshape((1, S)), slip.reshape((1, S)),
+            fixed.reshape((1, n)), par[P_RH], par[P_DEPTH], par[P_HW], par[P_R], par[P_K], par[P_GHAT],
+            par[P_KT], par[P_MUS], par[P_MUD], friction, project, want_K,
+        )  # fmt: skip
+        energy += ec[0]
+        for k in range(n):
+            for i in range(3):
+                F[k, i] -= Fn[0, k, i]
+        gfree, fn, sliding, nrm, pts, anchors = g_o[0], fn_o[0], sl_o[0], n_o[0], p_o[0], a_o[0]
+        fsum, gmin, feasible, count = fs_o[0], gm_o[0], fe_o[0], cnt[0]
+        if want_K:
+            Ke += Kc
+    for k in range(n):
+        if fixed[k]:
+            for i in range(6):
+                F[k, i] = 0.0
+    res = F.reshape(6 * n)
+    if want_K:
+        c = 1.0 / dt**2 + damp / dt
+        diag = np.zeros((1, n, 6))
+        for k in range(n):
+            for i in range(3):
+                diag[0, k, i] = mass[k] * c
+        ab = band_matrix(Ke, fixed.reshape((1, n)), diag, Is, True, bw)
+    else:
+        ab = np.zeros((1, 1))
+    return res, ab, energy, feasible, gfree, scale[0], eps_new[0], fn, sliding, nrm, pts, anchors, fsum, gmin, count
+
+
+@njit(cache=True)
+def _scaled_norm(res, ell_mean):
+    m = 0.0
+    for i in range(res.shape[0]):
+        v = abs(res[i]) if i % 6 < 3 else abs(res[i]) / ell_mean
+        if not (v <= m):  # NaN propagates
+            m = v
+    return m
+
+
+@njit(cache=True)
+def _trial(x, R, d, alpha):
+    n = x.shape[0]
+    xt = np.empty_like(x)
+    Rt = np.empty_like(R)
+    v = np.empty(3)
+    for k in range(n):
+        for i in range(3):
+            xt[k, i] = x[k, i] + alpha * d[6 * k + i]
+            v[i] = alpha * d[6 * k + 3 + i]
+        E = expm3(v)
+        for i in range(3):
+            for j in range(3):
+                Rt[k, i, j] = E[i, 0] * R[k, 0, j] + E[i, 1] * R[k, 1, j] + E[i, 2] * R[k, 2, j]
+    return xt, Rt
+
+
+@njit(cache=True)
+def _rot_err(Rt, R):
+    """Rotation vector of Rt Rᵀ."""
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = Rt[i, 0] * R[j, 0] + Rt[i, 1] * R[j, 1] + Rt[i, 2] * R[j, 2]
+    return logm3(M)
+
+
+@njit(cache=True)
+def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
+    """Newton with line search for one rod (``M`` as in :func:`_evaluate`); returns (x, R, converged,
+    iterations, reason code, residual). Mirrors :func:`.solver.newton` for a single member."""
+    fixed, par, has_hole, bw = M[8], M[16], M[19], M[20]
+    n = x0.shape[0]
+    x, R = x0.copy(), R0.copy()
+    ell_mean, length, ghat = par[P_ELL], par[P_LEN], par[P_GHAT]
+    min_alpha = par[P_MINALPHA]
+    r0 = _evaluate(x, R, M, False, project_default)
+    res, feas, scale = r0[0], r0[3], r0[5]
+    allfin = True
+    for i in range(res.shape[0]):
+        if not np.isfinite(res[i]):
+            allfin = False
+    if not feas:
+        return x, R, False, 0, START_INFEASIBLE, np.inf
+    if not allfin:
+        return x, R, False, 0, START_NONFINITE, np.inf
+    norm = _scaled_norm(res, ell_mean)
+    tol = par[P_TOL] + 1e-8 * scale
+    err = 0.0
+    for k in range(n):
+        if fixed[k]:
+            dx = np.sqrt(((x[k] - xtar[k]) ** 2).sum())
+            dr = np.sqrt((_rot_err(Rtar[k], R[k]) ** 2).sum())
+            err = max(err, dx, dr * 1e-3)
+    band_pending = err > 1e-13
+    if norm <= tol and not band_pending:
+        return x, R, True, 0, OK, norm
+    iters = 0
+    nd = 6 * n
+    for _it in range(max_iter):
+        near = norm < 1e-1 and not band_pending
+        ev = _evaluate(x, R, M, True, False if near else project_default)
+        ra, ab, e0, g0 = ev[0], ev[1], ev[2], ev[4]
+        rhs = -ra
+        for k in range(n):
+            if fixed[k]:
+                rot = _rot_err(Rtar[k], R[k])
+                for i in range(3):
+                    rhs[6 * k + i] = xtar[k, i] - x[k, i]
+                    rhs[6 * k + 3 + i] = rot[i]
+        dq, ok = banded_solve(ab, rhs, bw)
+        if not ok:
+            return x, R, False, iters, SINGULAR, norm
+        iters += 1
+        n0 = norm
+        have, b_acc = False, False
+        b_nt, b_alpha = np.inf, 0.0
+        b_x, b_R, b_dq = x.copy(), R.copy(), dq.copy()
+        for attempt in range(4):  # the Newton step, then Levenberg–Marquardt damping 1e-4, 1e-2, 1
+            if attempt > 0:
+                if b_acc or (have and b_nt < n0):
+                    break
+                mu = 1e-4 if attempt == 1 else (1e-2 if attempt == 2 else 1.0)
+                abd = ab.copy()
+                dmax = 0.0
+                for j in range(nd):
+                    dmax = max(dmax, abs(ab[bw, j]))
+                for j in range(nd):
+                    abd[bw, j] += mu * max(abs(ab[bw, j]), 1e-12 * dmax)
+                d, ok = banded_solve(abd, rhs, bw)
+                if not ok:
+                    break
+            else:
+                d = dq
+            # backtracking line search along d
+            slope = 0.0
+            for i in range(nd):
+                slope += d[i] * ra[i]
+            alpha = 1.0
+            l_ok, l_acc = False, False
+            l_nt, l_alpha = np.inf, 0.0
+            l_x, l_R = x, R
+            while True:
+                xt, Rt = _trial(x, R, d, alpha)
+                ev_t = _evaluate(xt, Rt, M, False, project_default)
+                rt, et, feas_t, gt = ev_t[0], ev_t[2], ev_t[3], ev_t[4]
+                nt = _scaled_norm(rt, ell_mean)
+                ok_f = feas_t
+                for i in range(nd):
+                    if not np.isfinite(rt[i]):
+                        ok_f = False
+                if has_hole and ok_f:  # fraction to the boundary: no gap may shrink below 10 % in one step
+                    for s in range(gt.shape[0]):
+                        if not (gt[s] >= 0.1 * g0[s] or g0[s] > 10 * ghat):
+                            ok_f = False
+                            break
+                armijo = slope < 0 and et <= e0 + 1e-4 * alpha * slope
+                accept = ok_f and (nt <= (1.0 - 1e-4 * alpha) * n0 or (armijo and nt <= 10.0 * n0))
+                accept = accept or (ok_f and band_pending)
+                if not ok_f:
+                    l_ok = False
+                if accept or (ok_f and ((not l_ok) or nt < l_nt)):
+                    l_nt, l_alpha, l_x, l_R = nt, alpha, xt, Rt
+                    l_ok = True
+                    l_acc = accept
+                if accept or alpha <= min_alpha:
+                    break
+                alpha *= 0.5
+            if l_ok and (l_acc or ((not b_acc) and ((not have) or l_nt < b_nt))):
+                b_nt, b_alpha, b_x, b_R, b_dq = l_nt, l_alpha, l_x, l_R, d
+                b_acc = l_acc
+                have = True
+        if not have:
+            return x, R, False, iters, NO_FEASIBLE, norm
+        x, R = b_x.copy(), b_R.copy()
+        if band_pending and b_alpha == 1.0:
+            for k in range(n):
+                if fixed[k]:
+                    x[k] = xtar[k]
+                    R[k] = Rtar[k]
+            band_pending = False
+        norm = b_nt
+        st, sr = 0.0, 0.0
+        for k in range(n):
+            for i in range(3):
+                st = max(st, abs(b_dq[6 * k + i]))
+                sr = max(sr, abs(b_dq[6 * k + 3 + i]))
+        small = b_alpha * max(st / length, sr) < 1e-10
+        if not band_pending and (norm <= tol or (small and norm <= 1e4 * tol)):
+            return x, R, True, iters, OK, norm
+    return x, R, False, iters, BAND_PENDING if band_pending else MAX_ITER, norm
+
+
+@njit(cache=True)
+def _member(b, a, o):
+    """Solve member ``b`` of the batch inputs ``a`` and write its results into the outputs ``o``."""
+    X0, R0, XT, RT, FIX, XH, RH, VH, WH, EP, ST, NL, SL = (
+        a[0],
+        a[1],
+        a[2],
+        a[3],
+        a[4],
+        a[5],
+        a[6],
+        a[7],
+        a[8],
+        a[9],
+        a[10],
+        a[11],
+        a[12],
+    )
+    M = (XH[b], RH[b], VH[b], WH[b], EP[b], ST[b], NL[b], SL[b], FIX[b], a[13], a[14], a[15], a[16], a[17],
+         a[18], a[19], a[20], a[21], a[22], a[23], a[24])  # fmt: skip
+    x, R, c, it, cd, rn = solve_member(X0[b], R0[b], XT[b], RT[b], M, a[25], a[26])
+    o[0][b], o[1][b] = x, R
+    o[2][b], o[3][b], o[4][b], o[5][b] = c, it, cd, rn
+    ev = _evaluate(x, R, M, False, a[25])
+    o[6][b], o[7][b], o[8][b], o[9][b], o[10][b], o[11][b] = ev[6], ev[7], ev[8], ev[9], ev[10], ev[11]
+    o[12][b], o[13][b], o[14][b] = ev[12], ev[13], ev[14]
+
+
+def _outputs(X0, EP, S):
+    nb, n = X0.shape[0], X0.shape[1]
+    return (
+        np.empty_like(X0),
+        np.empty((nb, n, 3, 3)),
+        np.zeros(nb, np.bool_),
+        np.zeros(nb, np.int64),
+        np.zeros(nb, np.int64),
+        np.zeros(nb),
+        np.empty_like(EP),
+        np.zeros((nb, S)),
+        np.zeros((nb, S), np.bool_),
+        np.zeros((nb, S, 3)),
+        np.zeros((nb, S, 3)),
+        np.zeros((nb, S, 3)),
+        np.zeros((nb, 3)),
+        np.zeros(nb),
+        np.zeros(nb, np.int64),
+    )
+
+
+@njit(cache=True)
+def _batch_serial(a, o):
+    for b in range(a[0].shape[0]):
+        _member(b, a, o)
+
+
+@njit(cache=True, parallel=True)
+def _batch_parallel(a, o):
+    for b in prange(a[0].shape[0]):
+        _member(b, a, o)
+
+
+def solve_batch(args: tuple, S: int, parallel: bool = False) -> tuple:
+    """Newton for every member of a batch in one compiled call.
+
+    ``args`` = (x0, R0, x_target, R_target, fixed, hist x, R, v, w, eps_p, stretch, normal_lag, slipping —
+    each with a leading batch axis —, ell, xi0, fibre x, z, w, mass, rot_inertia, par, plastic, friction,
+    has_hole, bw, project, max_iter). Returns (x, R, converged, iterations, reason code, residual, eps_p,
+    fn, sliding, normal, points, anchors, contact force, minimum gap, contact count), batch axis first.
+    """
+    outs = _outputs(args[0], args[9], S)
+    (_batch_parallel if parallel and args[0].shape[0] > 1 else _batch_serial)(args, outs)
+    return outs

@@ -292,7 +292,7 @@ def newton_compiled(
     Same algorithm and convergence test, run per member inside numba (:mod:`.newton_kernel`); the
     projected/exact contact Hessian switch is decided per member (in :func:`newton` by the whole batch).
     """
-    from .newton_kernel import NPAR, solve_batch
+    from .kernels import NPAR, solve_batch
 
     sec, mt, h = model.section, model.material, model.hole
     par = np.zeros(NPAR)

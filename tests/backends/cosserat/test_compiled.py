@@ -51,7 +51,7 @@ def test_numba_and_numpy_paths_give_the_same_residual_matrix_and_diagnostics(dt)
 def test_banded_solve_matches_lapack_with_pivoting():
     from scipy.linalg import solve_banded
 
-    from rodforesight.backends.cosserat.newton_kernel import banded_solve
+    from rodforesight.backends.cosserat.kernels import banded_solve
 
     rng = np.random.default_rng(3)
     n, bw = 60, 5
