@@ -98,3 +98,27 @@ def test_compiled_newton_commits_the_same_states_as_the_python_newton():
         assert np.abs(s1.stretch - s2.stretch).max() < 1e-12
         assert np.array_equal(s1.slipping, s2.slipping)
         assert np.allclose(i1.contact_force_n, i2.contact_force_n, atol=1e-6)
+
+
+@pytest.mark.parametrize("fac", [0.3, 0.999, 1.001, 2.0])
+def test_closed_form_elastic_section_matches_the_fibre_loop(fac):
+    from rodforesight.backends.cosserat.kernels import _section_into, _section_sums, section
+    from rodforesight.backends.cosserat.section import SectionLaw
+
+    m = get_material("aisi304")
+    s = SectionLaw(m, 2e-3)
+    f = s.fibres
+    d = np.array([0.3, 0.5, -0.8])  # axial strain and two curvatures, scaled so the outer fibre hits fac × yield
+    peak = abs(d[0]) * 1e-4 + 2e-3 * np.hypot(d[1], d[2]) * 0.1
+    scale = fac * m.yield_stress / m.young / peak
+    st = np.array([1e-5, d[0] * 1e-4 * scale, -2e-5, d[1] * 0.1 * scale, 3e-3, d[2] * 0.1 * scale])
+    args = (m.young, m.hardening_modulus, m.yield_stress, s.GA, s.GJ, True)
+    for ep in (np.zeros(f.count), np.full(f.count, 1e-5)):
+        sig, D, ep_new, en = section(st, ep, f.x, f.z, f.w, *args, True)
+        sums, rmax = _section_sums(f.x, f.z, f.w)
+        sig2, D2, ep2 = np.empty(6), np.empty((6, 6)), np.empty(f.count)
+        en2 = _section_into(st, ep, f.x, f.z, f.w, *args, True, sums, rmax, sig2, D2, ep2)
+        assert np.allclose(sig2, sig, rtol=1e-12, atol=1e-12 * np.abs(sig).max())
+        assert np.allclose(D2, D, rtol=1e-12, atol=1e-12 * np.abs(D).max())
+        assert np.array_equal(ep2 != 0, ep_new != 0) and np.allclose(ep2, ep_new, rtol=1e-12, atol=1e-15)
+        assert en2 == pytest.approx(en, rel=1e-12)
