@@ -121,7 +121,7 @@ class Stage1Servo:
         lever = lever_from_estimate(g, self.lever_mm)
         # The translation is the tip correction itself, not compensated for the tip motion the rotation
         # causes: compensation spends the 1 mm translation bound on undoing the rotation and ran out of the
-        # 100-motion budget on broad initial poses (rigid-rod study: 95.3 % -> 97.7 % of the 256 cases).
+        # 100-motion budget on broad initial poses (the 256-case set: 95.7 % hand-offs with it, 97.7 % without).
         # The filter still predicts the full rigid motion, rotation included.
         d_pos = np.clip(d_tip, s.bounds.low_array[:3], s.bounds.high_array[:3])
         self._last_rotation = d_rot
