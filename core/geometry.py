@@ -153,3 +153,16 @@ def straight_pose(initial_g: np.ndarray, length_mm: float) -> RodPose:
     """The straight rod whose distal geometry is ``initial_g`` = [x, z, d, θx, θz]."""
     x, z, d, tx, tz = (float(v) for v in initial_g)
     return RodPose(np.array([x, d, z]), tangent_from_tilt(tx, tz), float(length_mm))
+
+
+def peak_bending_strain(points_mm: np.ndarray, radius_mm: float) -> float:
+    """Peak surface bending strain κ·r of a discrete centreline (turning angle over the Voronoi length).
+
+    Elastic-only backends report steps whose peak exceeds the yield strain rather than trust them.
+    """
+    e = np.diff(np.asarray(points_mm, dtype=float), axis=0)
+    ln = np.linalg.norm(e, axis=1)
+    t = e / ln[:, None]
+    cos = np.clip(np.sum(t[1:] * t[:-1], axis=1), -1.0, 1.0)
+    kappa = np.arccos(cos) / (0.5 * (ln[1:] + ln[:-1]))
+    return float(kappa.max() * radius_mm) if len(kappa) else 0.0

@@ -27,12 +27,11 @@ import numpy as np
 
 from rodforesight.core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
 from rodforesight.core.cases import InsertionCase
-from rodforesight.core.geometry import Geometry, g_from_tip, straight_pose
+from rodforesight.core.geometry import Geometry, g_from_tip, peak_bending_strain, straight_pose
 from rodforesight.core.task import TaskSpec
 
 from .hole import hole_distance
 from .rod import X_TO_Y, Section
-from .strain import peak_bending_strain
 
 
 @dataclass(frozen=True)

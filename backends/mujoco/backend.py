@@ -19,12 +19,11 @@ import numpy as np
 
 from rodforesight.core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
 from rodforesight.core.cases import InsertionCase
-from rodforesight.core.geometry import Geometry, g_from_tip, straight_pose
+from rodforesight.core.geometry import Geometry, g_from_tip, peak_bending_strain, straight_pose
 from rodforesight.core.task import TaskSpec
 
 from .gripper import GripperPose, check_action, quat_from_matrix
 from .model import BuiltModel, ModelKey, build_model
-from .strain import peak_bending_strain
 
 
 @dataclass(frozen=True)

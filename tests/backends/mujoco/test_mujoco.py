@@ -92,7 +92,7 @@ def test_options_are_validated():
 
 
 def test_peak_bending_strain_of_an_arc():
-    from rodforesight.backends.mujoco.strain import peak_bending_strain
+    from rodforesight.core.geometry import peak_bending_strain
 
     rho = 500.0  # mm
     ang = np.linspace(0.0, 100.0 / rho, 21)
