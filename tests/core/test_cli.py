@@ -29,10 +29,10 @@ def test_malformed_case_file_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_config_show_and_bad_override(capsys):
-    assert main(["config", "show", "--set", "seed=3"]) in (0, 2)
-    out = capsys.readouterr()
-    if out.out:
-        assert json.loads(out.out)["seed"] == 3
+    assert main(["config", "show", "--set", "seed=3"]) == 0
+    assert json.loads(capsys.readouterr().out)["seed"] == 3
+    assert main(["config", "show", "--set", 'stage2.type="no-such-policy"']) == 2
+    assert "stage2.type='no-such-policy' is not registered; allowed: " in capsys.readouterr().err
     assert main(["config", "show", "--set", "task.rod.elements=x"]) == 2
     assert "task.rod.elements" in capsys.readouterr().err
 
