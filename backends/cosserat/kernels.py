@@ -897,9 +897,43 @@ OK, START_INFEASIBLE, START_NONFINITE, SINGULAR, NO_FEASIBLE, BAND_PENDING, MAX_
 def banded_solve(ab, rhs, bw):
     """Solve A y = rhs for A in LAPACK band storage ab[bw + i − j, j] (bw sub- and superdiagonals).
 
-    Gaussian elimination with partial pivoting (as ``gbsv``); returns (y, ok) with ok False for a
-    non-finite or exactly singular matrix.
+    Elimination without row exchanges first (half the work; the Newton matrices are near-symmetric
+    positive definite, with identity rows for prescribed nodes); if a pivot falls below 1e-8 of its
+    row's original diagonal, the pivoted :func:`banded_solve_pivoting` decides. Returns (y, ok) with ok
+    False for a non-finite or exactly singular matrix.
     """
+    n = rhs.shape[0]
+    A = ab.copy()
+    y = rhs.copy()
+    for j in range(n):
+        if not np.isfinite(y[j]):
+            return y, False
+        for r in range(2 * bw + 1):
+            if not np.isfinite(A[r, j]):
+                return y, False
+    for k in range(n):
+        piv = A[bw, k]
+        if not (abs(piv) > 1e-8 * abs(ab[bw, k])) or piv == 0.0:
+            return banded_solve_pivoting(ab, rhs, bw)
+        last = min(n - 1, k + bw)
+        yk = y[k]
+        for i in range(k + 1, last + 1):
+            lik = A[bw + i - k, k] / piv
+            if lik != 0.0:
+                for j in range(k + 1, last + 1):
+                    A[bw + i - j, j] -= lik * A[bw + k - j, j]
+                y[i] -= lik * yk
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for j in range(i + 1, min(n - 1, i + bw) + 1):
+            acc -= A[bw + i - j, j] * y[j]
+        y[i] = acc / A[bw, i]
+    return y, True
+
+
+@njit(cache=True)
+def banded_solve_pivoting(ab, rhs, bw):
+    """:func:`banded_solve` by Gaussian elimination with partial pivoting (as LAPACK ``gbsv``)."""
     n = rhs.shape[0]
     w = 3 * bw + 1
     A = np.zeros((n, w))  # A[i, j − i + bw] = A_ij for j in [i − bw, i + 2 bw]
@@ -948,6 +982,20 @@ def banded_solve(ab, rhs, bw):
 
 
 @njit(cache=True)
+def _elements1(x, R, M, want_K):
+    """The element kernel for one rod (``M`` as in :func:`_evaluate`): forces, tangents, plastic
+    strains, energy, force scale."""
+    eps_p, ell, xi0, fx, fz, fw, par, plastic = M[4], M[9], M[10], M[11], M[12], M[13], M[16], M[17]
+    n = x.shape[0]
+    ne = n - 1
+    fe, Ke, _, _, eps_new, e_el, scale = elements(
+        x.reshape((1, n, 3)), R.reshape((1, n, 3, 3)), ell, xi0, eps_p.reshape((1, ne, eps_p.shape[1])), fx, fz,
+        fw, par[P_E], par[P_H], par[P_SY], par[P_GA], par[P_GJ], plastic, want_K, par[P_HT], par[P_HR],
+    )  # fmt: skip
+    return fe, Ke, eps_new, e_el, scale
+
+
+@njit(cache=True)
 def _evaluate(x, R, M, want_K, project):
     """Residual [6n], band matrix (or a dummy), energy, feasibility, free gaps [S], force scale and the
     diagnostics (plastic strains, normal forces, sliding, normals, points, anchors, contact force sum,
@@ -956,18 +1004,22 @@ def _evaluate(x, R, M, want_K, project):
     ``M`` = (xh, Rh, vh, wh, eps_p, stretch, nl, slip, fixed, ell, xi0, fx, fz, fw, mass, rot_inertia, par,
     plastic, friction, has_hole, bw): the committed state, prescribed nodes and model of the rod.
     """
-    xh, Rh, vh, wh, eps_p, stretch, nl, slip, fixed = M[0], M[1], M[2], M[3], M[4], M[5], M[6], M[7], M[8]
-    ell, xi0, fx, fz, fw, mass, rot_inertia, par = M[9], M[10], M[11], M[12], M[13], M[14], M[15], M[16]
-    plastic, friction, has_hole, bw = M[17], M[18], M[19], M[20]
+    return _assemble(x, R, M, _elements1(x, R, M, want_K), want_K, project)
+
+
+@njit(cache=True)
+def _assemble(x, R, M, el, want_K, project):
+    """:func:`_evaluate` from the element kernel's output ``el`` (computed with tangents if ``want_K``);
+    ``el``'s tangent array is modified when ``want_K``."""
+    xh, Rh, vh, wh, stretch, nl, slip, fixed = M[0], M[1], M[2], M[3], M[5], M[6], M[7], M[8]
+    mass, rot_inertia, par = M[14], M[15], M[16]
+    friction, has_hole, bw = M[18], M[19], M[20]
     n = x.shape[0]
     ne = n - 1
     S = n + ne
     x1 = x.reshape((1, n, 3))
     R1 = R.reshape((1, n, 3, 3))
-    fe, Ke, _, _, eps_new, e_el, scale = elements(
-        x1, R1, ell, xi0, eps_p.reshape((1, ne, eps_p.shape[1])), fx, fz, fw, par[P_E], par[P_H], par[P_SY],
-        par[P_GA], par[P_GJ], plastic, want_K, par[P_HT], par[P_HR],
-    )  # fmt: skip
+    fe, Ke, eps_new, e_el, scale = el
     dt, damp = par[P_DT], par[P_DAMP]
     F = np.zeros((n, 6))
     for e in range(ne):
@@ -1068,22 +1120,29 @@ def _rot_err(Rt, R):
 @njit(cache=True)
 def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
     """Newton with line search for one rod (``M`` as in :func:`_evaluate`); returns (x, R, converged,
-    iterations, reason code, residual). Mirrors :func:`.solver.newton` for a single member."""
+    iterations, reason code, residual, diagnostics of x as :func:`_evaluate`). Mirrors
+    :func:`.solver.newton` for a single member.
+
+    The full-step trial of each Newton direction is evaluated with element tangents: when it is accepted
+    (the usual case) they are the next iteration's, and its diagnostics are the final ones, so the
+    configuration is not evaluated twice.
+    """
     fixed, par, has_hole, bw = M[8], M[16], M[19], M[20]
     n = x0.shape[0]
     x, R = x0.copy(), R0.copy()
     ell_mean, length, ghat = par[P_ELL], par[P_LEN], par[P_GHAT]
     min_alpha = par[P_MINALPHA]
-    r0 = _evaluate(x, R, M, False, project_default)
+    el0 = _elements1(x, R, M, False)
+    r0 = _assemble(x, R, M, el0, False, project_default)
     res, feas, scale = r0[0], r0[3], r0[5]
     allfin = True
     for i in range(res.shape[0]):
         if not np.isfinite(res[i]):
             allfin = False
     if not feas:
-        return x, R, False, 0, START_INFEASIBLE, np.inf
+        return x, R, False, 0, START_INFEASIBLE, np.inf, r0
     if not allfin:
-        return x, R, False, 0, START_NONFINITE, np.inf
+        return x, R, False, 0, START_NONFINITE, np.inf, r0
     norm = _scaled_norm(res, ell_mean)
     tol = par[P_TOL] + 1e-8 * scale
     err = 0.0
@@ -1094,12 +1153,19 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
             err = max(err, dx, dr * 1e-3)
     band_pending = err > 1e-13
     if norm <= tol and not band_pending:
-        return x, R, True, 0, OK, norm
+        return x, R, True, 0, OK, norm, r0
     iters = 0
     nd = 6 * n
+    cur_ev, cur_ok = r0, True  # diagnostics of the current iterate (if cur_ok)
+    next_el, next_ok = el0, False  # element tangents of the current iterate (if next_ok)
     for _it in range(max_iter):
         near = norm < 1e-1 and not band_pending
-        ev = _evaluate(x, R, M, True, False if near else project_default)
+        proj = False if near else project_default
+        if next_ok:
+            ev = _assemble(x, R, M, next_el, True, proj)
+        else:
+            ev = _evaluate(x, R, M, True, proj)
+        cur_ev, cur_ok = ev, True
         ra, ab, e0, g0 = ev[0], ev[1], ev[2], ev[4]
         rhs = -ra
         for k in range(n):
@@ -1110,12 +1176,13 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
                     rhs[6 * k + 3 + i] = rot[i]
         dq, ok = banded_solve(ab, rhs, bw)
         if not ok:
-            return x, R, False, iters, SINGULAR, norm
+            return x, R, False, iters, SINGULAR, norm, cur_ev
         iters += 1
         n0 = norm
         have, b_acc = False, False
         b_nt, b_alpha = np.inf, 0.0
         b_x, b_R, b_dq = x.copy(), R.copy(), dq.copy()
+        b_ev, b_el, b_el_ok = r0, el0, False
         for attempt in range(4):  # the Newton step, then Levenberg–Marquardt damping 1e-4, 1e-2, 1
             if attempt > 0:
                 if b_acc or (have and b_nt < n0):
@@ -1140,9 +1207,12 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
             l_ok, l_acc = False, False
             l_nt, l_alpha = np.inf, 0.0
             l_x, l_R = x, R
+            l_ev, l_el, l_el_ok = r0, el0, False
             while True:
                 xt, Rt = _trial(x, R, d, alpha)
-                ev_t = _evaluate(xt, Rt, M, False, project_default)
+                spec = attempt == 0 and alpha == 1.0  # full Newton step: evaluate its tangents too
+                el_t = _elements1(xt, Rt, M, spec)
+                ev_t = _assemble(xt, Rt, M, el_t, False, project_default)
                 rt, et, feas_t, gt = ev_t[0], ev_t[2], ev_t[3], ev_t[4]
                 nt = _scaled_norm(rt, ell_mean)
                 ok_f = feas_t
@@ -1161,6 +1231,7 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
                     l_ok = False
                 if accept or (ok_f and ((not l_ok) or nt < l_nt)):
                     l_nt, l_alpha, l_x, l_R = nt, alpha, xt, Rt
+                    l_ev, l_el, l_el_ok = ev_t, el_t, spec
                     l_ok = True
                     l_acc = accept
                 if accept or alpha <= min_alpha:
@@ -1168,17 +1239,21 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
                 alpha *= 0.5
             if l_ok and (l_acc or ((not b_acc) and ((not have) or l_nt < b_nt))):
                 b_nt, b_alpha, b_x, b_R, b_dq = l_nt, l_alpha, l_x, l_R, d
+                b_ev, b_el, b_el_ok = l_ev, l_el, l_el_ok
                 b_acc = l_acc
                 have = True
         if not have:
-            return x, R, False, iters, NO_FEASIBLE, norm
+            return x, R, False, iters, NO_FEASIBLE, norm, cur_ev
         x, R = b_x.copy(), b_R.copy()
+        cur_ev, cur_ok = b_ev, True
+        next_el, next_ok = b_el, b_el_ok
         if band_pending and b_alpha == 1.0:
             for k in range(n):
                 if fixed[k]:
                     x[k] = xtar[k]
                     R[k] = Rtar[k]
             band_pending = False
+            cur_ok, next_ok = False, False  # the snapped configuration differs by round-off
         norm = b_nt
         st, sr = 0.0, 0.0
         for k in range(n):
@@ -1187,8 +1262,12 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
                 sr = max(sr, abs(b_dq[6 * k + 3 + i]))
         small = b_alpha * max(st / length, sr) < 1e-10
         if not band_pending and (norm <= tol or (small and norm <= 1e4 * tol)):
-            return x, R, True, iters, OK, norm
-    return x, R, False, iters, BAND_PENDING if band_pending else MAX_ITER, norm
+            if not cur_ok:
+                cur_ev = _evaluate(x, R, M, False, project_default)
+            return x, R, True, iters, OK, norm, cur_ev
+    if not cur_ok:
+        cur_ev = _evaluate(x, R, M, False, project_default)
+    return x, R, False, iters, BAND_PENDING if band_pending else MAX_ITER, norm, cur_ev
 
 
 @njit(cache=True)
@@ -1211,10 +1290,9 @@ def _member(b, a, o):
     )
     M = (XH[b], RH[b], VH[b], WH[b], EP[b], ST[b], NL[b], SL[b], FIX[b], a[13], a[14], a[15], a[16], a[17],
          a[18], a[19], a[20], a[21], a[22], a[23], a[24])  # fmt: skip
-    x, R, c, it, cd, rn = solve_member(X0[b], R0[b], XT[b], RT[b], M, a[25], a[26])
+    x, R, c, it, cd, rn, ev = solve_member(X0[b], R0[b], XT[b], RT[b], M, a[25], a[26])
     o[0][b], o[1][b] = x, R
     o[2][b], o[3][b], o[4][b], o[5][b] = c, it, cd, rn
-    ev = _evaluate(x, R, M, False, a[25])
     o[6][b], o[7][b], o[8][b], o[9][b], o[10][b], o[11][b] = ev[6], ev[7], ev[8], ev[9], ev[10], ev[11]
     o[12][b], o[13][b], o[14][b] = ev[12], ev[13], ev[14]
 

@@ -48,7 +48,8 @@ def test_numba_and_numpy_paths_give_the_same_residual_matrix_and_diagnostics(dt)
     assert np.array_equal(i1["feasible"], i2["feasible"])
 
 
-def test_banded_solve_matches_lapack_with_pivoting():
+@pytest.mark.parametrize("diag", [1e-3, 10.0])
+def test_banded_solve_matches_lapack_with_pivoting(diag):
     from scipy.linalg import solve_banded
 
     from rodforesight.backends.cosserat.kernels import banded_solve
@@ -59,7 +60,7 @@ def test_banded_solve_matches_lapack_with_pivoting():
     for i in range(n):
         for j in range(max(0, i - bw), min(n, i + bw + 1)):
             A[i, j] = rng.normal()
-    A[np.arange(n), np.arange(n)] *= 1e-3  # small diagonal: rows must be swapped
+    A[np.arange(n), np.arange(n)] *= diag  # small diagonal: rows must be swapped; large: no exchanges needed
     ab = np.zeros((2 * bw + 1, n))
     for i in range(n):
         for j in range(max(0, i - bw), min(n, i + bw + 1)):
