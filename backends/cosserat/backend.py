@@ -311,25 +311,37 @@ class CosseratBackend(RodBackend):
         loads = Loads(fixed)
         contact = np.any(hist.normal_lag > 0, -1) if model.hole is not None else np.zeros(b, bool)
         rigid = ~contact
-        if model.hole is not None and np.any(rigid):
-            sub = np.nonzero(rigid)[0]
-            feas = model.evaluate(xr[sub], Rr[sub], hist.take(sub), Loads(fixed[sub]), h, tangent=False)[2]
-            rigid[sub] = feas["feasible"]
+        kw = dict(x_target=xr, R_target=Rr)
+        if compiled_supported(model, h, loads):
+            solve = newton_compiled  # the rigid start's feasibility is checked inside the compiled solve
+            kw["fallback"] = rigid if model.hole is not None else np.zeros(b, bool)
+        else:
+            solve = newton
+            if model.hole is not None and np.any(rigid):
+                sub = np.nonzero(rigid)[0]
+                feas = model.evaluate(xr[sub], Rr[sub], hist.take(sub), Loads(fixed[sub]), h, tangent=False)[2]
+                rigid[sub] = feas["feasible"]
         x0 = np.where(rigid[:, None, None], xr, hist.x)
         R0 = np.where(rigid[:, None, None, None], Rr, hist.R)
-        solve = newton_compiled if compiled_supported(model, h, loads) else newton
-        out = solve(
-            model,
-            x0,
-            R0,
-            hist,
-            loads,
-            h,
-            self.options.max_newton,
-            self.options.force_tol_n,
-            x_target=xr,
-            R_target=Rr,
-        )
+        out = solve(model, x0, R0, hist, loads, h, self.options.max_newton, self.options.force_tol_n, **kw)
+        ok = out.converged & np.all(np.isfinite(out.x), (1, 2)) & np.all(np.isfinite(out.R), (1, 2, 3))
+        with np.errstate(invalid="ignore"):  # members that failed are discarded below
+            v_all = (out.x - hist.x) / h
+            w_all = logm(out.R @ np.swapaxes(hist.R, -1, -2)) / h
+        if model.hole is not None:
+            info = out.info
+            fr_all = commit_friction(
+                info["points"],
+                info["anchors"],
+                hist.normal_lag,
+                info["normal"],
+                info["fn"],
+                model.friction_k,
+                model.mu_s,
+                model.mu_d,
+                info["sliding"],
+                hist.slipping,
+            )
         res = []
         for i, s in enumerate(states):
             if not out.converged[i]:
@@ -338,29 +350,15 @@ class CosseratBackend(RodBackend):
                     reason = "the gripper drives the rod into the holder (grasp band or its element penetrates)"
                 res.append((None, reason, int(out.iterations[i])))
                 continue
-            x, R = out.x[i], out.R[i]
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(R))):
+            if not ok[i]:
                 res.append((None, "non-finite configuration", int(out.iterations[i])))
                 continue
             n = s.copy()
-            n.v = (x - s.x) / h
-            n.w = logm(R @ np.swapaxes(s.R, -1, -2)) / h
-            n.x, n.R = x.copy(), R.copy()
+            n.v, n.w = v_all[i].copy(), w_all[i].copy()
+            n.x, n.R = out.x[i].copy(), out.R[i].copy()
             n.eps_p = out.info["eps_p"][i].copy()
             if model.hole is not None:
-                info = out.info
-                n.stretch, n.normal_lag, n.slipping = commit_friction(
-                    info["points"][i],
-                    info["anchors"][i],
-                    s.normal_lag,
-                    info["normal"][i],
-                    info["fn"][i],
-                    model.friction_k,
-                    model.mu_s,
-                    model.mu_d,
-                    info["sliding"][i],
-                    s.slipping,
-                )
+                n.stretch, n.normal_lag, n.slipping = (fr_all[0][i].copy(), fr_all[1][i].copy(), fr_all[2][i].copy())
             n.gripper_pos, n.gripper_R = ce[i].copy(), Rge[i].copy()
             n.time = s.time + h
             diag = {

@@ -1290,7 +1290,10 @@ def _member(b, a, o):
     )
     M = (XH[b], RH[b], VH[b], WH[b], EP[b], ST[b], NL[b], SL[b], FIX[b], a[13], a[14], a[15], a[16], a[17],
          a[18], a[19], a[20], a[21], a[22], a[23], a[24])  # fmt: skip
-    x, R, c, it, cd, rn, ev = solve_member(X0[b], R0[b], XT[b], RT[b], M, a[25], a[26])
+    x0, r0 = X0[b], R0[b]
+    if a[27][b] and not _evaluate(x0, r0, M, False, a[25])[3]:  # preferred start infeasible: the committed one
+        x0, r0 = XH[b], RH[b]
+    x, R, c, it, cd, rn, ev = solve_member(x0, r0, XT[b], RT[b], M, a[25], a[26])
     o[0][b], o[1][b] = x, R
     o[2][b], o[3][b], o[4][b], o[5][b] = c, it, cd, rn
     o[6][b], o[7][b], o[8][b], o[9][b], o[10][b], o[11][b] = ev[6], ev[7], ev[8], ev[9], ev[10], ev[11]
@@ -1335,7 +1338,8 @@ def solve_batch(args: tuple, S: int, parallel: bool = False) -> tuple:
 
     ``args`` = (x0, R0, x_target, R_target, fixed, hist x, R, v, w, eps_p, stretch, normal_lag, slipping —
     each with a leading batch axis —, ell, xi0, fibre x, z, w, mass, rot_inertia, par, plastic, friction,
-    has_hole, bw, project, max_iter). Returns (x, R, converged, iterations, reason code, residual, eps_p,
+    has_hole, bw, project, max_iter, fallback [b] bool: start from the committed configuration where x0 is
+    infeasible). Returns (x, R, converged, iterations, reason code, residual, eps_p,
     fn, sliding, normal, points, anchors, contact force, minimum gap, contact count), batch axis first.
     """
     outs = _outputs(args[0], args[9], S)

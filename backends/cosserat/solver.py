@@ -286,11 +286,14 @@ def newton_compiled(
     R_target: np.ndarray,
     min_alpha: float = 1.0 / 256,
     parallel: bool = False,
+    fallback: np.ndarray | None = None,
 ) -> NewtonResult:
     """:func:`newton` for a backward-Euler substep with the grasp moved to its target, in one compiled call.
 
     Same algorithm and convergence test, run per member inside numba (:mod:`.newton_kernel`); the
     projected/exact contact Hessian switch is decided per member (in :func:`newton` by the whole batch).
+    Members flagged in ``fallback`` start from the committed configuration ``hist`` instead of (x, R)
+    when (x, R) penetrates the holder.
     """
     from .kernels import NPAR, solve_batch
 
@@ -311,6 +314,7 @@ def newton_compiled(
         c(hist.x), c(hist.R), c(hist.v), c(hist.w), c(hist.eps_p), c(hist.stretch), c(nl), c(slip),
         model.ell, model.xi0, sec.fibres.x, sec.fibres.z, sec.fibres.w, model.mass, model.rot_inertia, par,
         bool(sec.plastic), bool(model.friction), h is not None, BW, bool(model.project_contact_hessian), int(max_iter),
+        np.zeros(len(x), bool) if fallback is None else c(fallback, bool),
     )  # fmt: skip
     xo, Ro, conv, iters, code, resid, eps, fn, sliding, nrm, pts, anchors, fsum, gmin, count = solve_batch(
         args, model.S, parallel
