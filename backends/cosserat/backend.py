@@ -315,6 +315,7 @@ class CosseratBackend(RodBackend):
         if compiled_supported(model, h, loads):
             solve = newton_compiled  # the rigid start's feasibility is checked inside the compiled solve
             kw["fallback"] = rigid if model.hole is not None else np.zeros(b, bool)
+            kw["threads"] = self.options.batch_threads
         else:
             solve = newton
             if model.hole is not None and np.any(rigid):

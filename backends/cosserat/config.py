@@ -32,6 +32,7 @@ class CosseratOptions:
     gravity: bool = True
     max_translation_mm: float = 5.0
     max_rotation_deg: float = 10.0
+    batch_threads: int = 1
 
     def __post_init__(self) -> None:
         ints = {
@@ -42,6 +43,7 @@ class CosseratOptions:
             "substeps": 1,
             "max_halvings": 0,
             "max_newton": 1,
+            "batch_threads": 1,
         }
         for name, lo in ints.items():
             v = getattr(self, name)

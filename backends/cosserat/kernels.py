@@ -12,6 +12,7 @@ follow calls into other modules, so a solver compiled elsewhere could keep a sta
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -1333,7 +1334,7 @@ def _batch_parallel(a, o):
         _member(b, a, o)
 
 
-def solve_batch(args: tuple, S: int, parallel: bool = False) -> tuple:
+def solve_batch(args: tuple, S: int, threads: int = 1) -> tuple:
     """Newton for every member of a batch in one compiled call.
 
     ``args`` = (x0, R0, x_target, R_target, fixed, hist x, R, v, w, eps_p, stretch, normal_lag, slipping —
@@ -1343,5 +1344,13 @@ def solve_batch(args: tuple, S: int, parallel: bool = False) -> tuple:
     fn, sliding, normal, points, anchors, contact force, minimum gap, contact count), batch axis first.
     """
     outs = _outputs(args[0], args[9], S)
-    (_batch_parallel if parallel and args[0].shape[0] > 1 else _batch_serial)(args, outs)
+    if threads > 1 and args[0].shape[0] > 1:
+        before = numba.get_num_threads()
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            _batch_parallel(args, outs)
+        finally:
+            numba.set_num_threads(before)
+    else:
+        _batch_serial(args, outs)
     return outs

@@ -285,14 +285,15 @@ def newton_compiled(
     x_target: np.ndarray,
     R_target: np.ndarray,
     min_alpha: float = 1.0 / 256,
-    parallel: bool = False,
+    threads: int = 1,
     fallback: np.ndarray | None = None,
 ) -> NewtonResult:
     """:func:`newton` for a backward-Euler substep with the grasp moved to its target, in one compiled call.
 
     Same algorithm and convergence test, run per member inside numba (:mod:`.newton_kernel`); the
     projected/exact contact Hessian switch is decided per member (in :func:`newton` by the whole batch).
-    Members flagged in ``fallback`` start from the committed configuration ``hist`` instead of (x, R)
+    With ``threads`` > 1 the members are spread over that many numba threads. Members flagged in
+    ``fallback`` start from the committed configuration ``hist`` instead of (x, R)
     when (x, R) penetrates the holder.
     """
     from .kernels import NPAR, solve_batch
@@ -317,7 +318,7 @@ def newton_compiled(
         np.zeros(len(x), bool) if fallback is None else c(fallback, bool),
     )  # fmt: skip
     xo, Ro, conv, iters, code, resid, eps, fn, sliding, nrm, pts, anchors, fsum, gmin, count = solve_batch(
-        args, model.S, parallel
+        args, model.S, threads
     )
     reason: list[str | None] = [
         None if k == 0 else _REASONS[int(k)].format(it=int(it), max_iter=max_iter, res=r)

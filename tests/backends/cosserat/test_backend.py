@@ -26,6 +26,8 @@ def test_options_are_validated_with_the_field_named():
         CosseratBackend(substeps=0)
     with pytest.raises(ValueError, match="unknown cosserat option"):
         CosseratBackend(not_an_option=1)
+    with pytest.raises(ValueError, match="batch_threads"):
+        CosseratBackend(batch_threads=0)
 
 
 @pytest.mark.parametrize("grasp", [0, 1, 2])

@@ -123,3 +123,20 @@ def test_closed_form_elastic_section_matches_the_fibre_loop(fac):
         assert np.allclose(D2, D, rtol=1e-12, atol=1e-12 * np.abs(D).max())
         assert np.array_equal(ep2 != 0, ep_new != 0) and np.allclose(ep2, ep_new, rtol=1e-12, atol=1e-15)
         assert en2 == pytest.approx(en, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_batch_on_two_threads_commits_the_same_states_as_serial():
+    from rodforesight.core.cases import InsertionCase
+    from rodforesight.core.registry import get_registry
+
+    reg = get_registry()
+    serial, threaded = reg.create("backends", "cosserat"), reg.create("backends", "cosserat", batch_threads=2)
+    c = serial.reset(InsertionCase("t", "aisi304", 4.0, 2, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 4.0, 0.0)))
+    for _ in range(40):
+        c, info = serial.step(c, np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0]))
+    acts = np.random.default_rng(1).uniform(-0.3, 0.3, (4, 6))
+    for (s1, i1), (s2, i2) in zip(serial.step_batch([c] * 4, acts), threaded.step_batch([c] * 4, acts), strict=True):
+        assert i1.converged and i2.converged and i1.newton_iterations == i2.newton_iterations
+        assert np.array_equal(s1.x, s2.x) and np.array_equal(s1.R, s2.R)
+        assert np.array_equal(s1.stretch, s2.stretch) and np.array_equal(s1.normal_lag, s2.normal_lag)
