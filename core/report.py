@@ -28,6 +28,10 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
              snapshots: bool = False, progress: bool = True) -> tuple[list[EpisodeResult], dict[str, Any]]:
     """Run every case (skipping those whose result file exists), write per-case JSON and the summary."""
     out.mkdir(parents=True, exist_ok=True)
+    manifest = out / "config.json"
+    if manifest.exists() and json.loads(manifest.read_text()).get("config") != cfg.to_dict():
+        raise ValueError(f"{str(out)!r} holds results of a different configuration; resume only with the same "
+                         f"config, or pass a new --out")
     write_run_manifest(out, cfg, command, cases=[c.id for c in cases])
     per_case = out / "cases"
     per_case.mkdir(exist_ok=True)

@@ -51,6 +51,8 @@ def test_same_result_on_serial_and_process_executors_and_resume(tmp_path, result
     assert (tmp_path / "cases" / f"{CASE.id}.json").stat().st_mtime_ns == stamp
     assert again[0].final_g == result.final_g
     assert (tmp_path / "errors.png").stat().st_size > 1000 and (tmp_path / "config.json").exists()
+    with pytest.raises(ValueError, match="different configuration"):
+        evaluate([CASE], load_config(overrides=["seed=1"]), tmp_path, "test", progress=False)
 
 
 def test_collect_resumes_without_loss_or_duplicates(tmp_path, capsys):
