@@ -24,12 +24,17 @@ def _load_result(path: Path) -> EpisodeResult:
     return EpisodeResult(**d, steps=steps)
 
 
+def _physics(config: dict) -> dict:
+    """The parts of a config that determine results (where jobs ran and where outputs go do not)."""
+    return {k: v for k, v in config.items() if k not in ("executor", "output_dir")}
+
+
 def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command: str,
              snapshots: bool = False, progress: bool = True) -> tuple[list[EpisodeResult], dict[str, Any]]:
     """Run every case (skipping those whose result file exists), write per-case JSON and the summary."""
     out.mkdir(parents=True, exist_ok=True)
     manifest = out / "config.json"
-    if manifest.exists() and json.loads(manifest.read_text()).get("config") != cfg.to_dict():
+    if manifest.exists() and _physics(json.loads(manifest.read_text()).get("config", {})) != _physics(cfg.to_dict()):
         raise ValueError(f"{str(out)!r} holds results of a different configuration; resume only with the same "
                          f"config, or pass a new --out")
     write_run_manifest(out, cfg, command, cases=[c.id for c in cases])
