@@ -62,22 +62,26 @@ class RecordingPlant:
         self.log: list[tuple[np.ndarray | None, Frame]] = []  # (action or None for a hold, frame after)
 
     def reset(self, case: InsertionCase, seed: int) -> Frame:
+        """Start a new episode and forget the log."""
         self.stage, self.log = 1, []
         return self.plant.reset(case, seed)
 
     def apply(self, action: np.ndarray):
+        """Apply and, in Stage 2, log the action with the frame it led to."""
         frame, info = self.plant.apply(action)
         if self.stage == 2:
             self.log.append((np.asarray(action, dtype=float).copy(), frame))
         return frame, info
 
     def hold(self) -> Frame:
+        """Hold and, in Stage 2, log the frame (no action)."""
         frame = self.plant.hold()
         if self.stage == 2:
             self.log.append((None, frame))
         return frame
 
     def new_semantic_history(self) -> None:
+        """Stage 2 begins: logging starts."""
         self.plant.new_semantic_history()
         self.stage = 2
 
