@@ -295,15 +295,14 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
     B = np.empty((6, 12))
     C = np.empty((3, 3))
     Hc = np.empty((3, 3))
-    xi2 = np.empty(6)
-    B2 = np.empty((6, 12))
-    C2 = np.empty((3, 3))
-    H2 = np.empty((3, 3))
     W = np.empty((8, 3, 3))
     Ep = np.empty((3, 3))
     Rp = np.empty((3, 3))
     G = np.empty((12, 3, 3))  # geometric-part scratch
     Gfd = np.empty((12, 3))
+    W2 = np.empty((8, 3, 3))
+    f0 = np.empty(9)
+    f1 = np.empty(9)
     Nx, Ga, Gb, Dx, DN, HtDN, HmX, Mx, HtMx, Jx = G[0], G[1], G[2], G[3], G[4], G[5], G[6], G[7], G[8], G[9]
     for ib in range(nb):
         ft, fr = 0.0, 0.0
@@ -363,16 +362,19 @@ def elements(x, R, ell, xi0, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_
                     K[3 + i, j] -= Ga[i, j]
                     K[9 + i, 6 + j] += Gb[i, j]
                     K[9 + i, j] -= Gb[i, j]
-            # geometric part, θ_b columns: forward differences of Bᵀσ at fixed σ (exact B)
+            # geometric part, θ_b columns: forward differences of f = ℓBᵀσ at fixed σ (exact B), from its
+            # rotation-dependent parts n = Cσ_Γ, Hcᵀ(n × dr) and Jinvᵀσ_κ (:func:`_end_forces_into`)
+            _end_forces_from(x[ib, e], x[ib, e + 1], C, Hc, W[3], sig, f0)
             for c in range(3):
                 _expm_i(h_r if c == 0 else 0.0, h_r if c == 1 else 0.0, h_r if c == 2 else 0.0, Ep)
                 _mm_i(Ep, R[ib, e + 1], Rp)
-                strain_and_B_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, L, xi2, B2, C2, H2, W)
-                for p in range(12):
-                    acc = 0.0
-                    for k in range(6):
-                        acc += (B2[k, p] - B[k, p]) * sig[k]
-                    Gfd[p, c] = acc * L / h_r
+                _end_forces_into(x[ib, e], x[ib, e + 1], R[ib, e], Rp, sig, W2, f1)
+                for i in range(3):
+                    dn = (f1[i] - f0[i]) / h_r
+                    Gfd[i, c] = -dn
+                    Gfd[6 + i, c] = dn
+                    Gfd[3 + i, c] = (f1[3 + i] - f0[3 + i]) / h_r
+                    Gfd[9 + i, c] = (f1[6 + i] - f0[6 + i]) / h_r
             # θ_a columns from the rotation of both frames together (analytic): the strain is unchanged
             # and C → e^ω C, Jinv → Jinv e^{−ω}, Hc → e^ω Hc e^{−ω}; with n = Cσ_Γ, m = n × dr and
             # j = Jinvᵀσ_κ the derivative of f = ℓBᵀσ along ω is, per row block,
@@ -820,6 +822,53 @@ def _lincomb_i(c0, c1, c2, v0, v1, v2, J):
     J[2, 0] = -c1 * v1 + c2 * v0 * v2
     J[1, 2] = -c1 * v0 + c2 * v1 * v2
     J[2, 1] = c1 * v0 + c2 * v1 * v2
+
+
+@njit(cache=True)
+def _end_forces_from(xa, xb, C, Hc, Jinv, sig, out):
+    """n = Cσ_Γ, the θ_a and θ_b rows of ℓBᵀσ (m − Hcᵀm − j and Hcᵀm + j, m = n × dr, j = Jinvᵀσ_κ)."""
+    d0, d1, d2 = xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]
+    n0 = C[0, 0] * sig[0] + C[0, 1] * sig[1] + C[0, 2] * sig[2]
+    n1 = C[1, 0] * sig[0] + C[1, 1] * sig[1] + C[1, 2] * sig[2]
+    n2 = C[2, 0] * sig[0] + C[2, 1] * sig[1] + C[2, 2] * sig[2]
+    m0, m1, m2 = n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0
+    out[0], out[1], out[2] = n0, n1, n2
+    for i in range(3):
+        hm = Hc[0, i] * m0 + Hc[1, i] * m1 + Hc[2, i] * m2
+        j = Jinv[0, i] * sig[3] + Jinv[1, i] * sig[4] + Jinv[2, i] * sig[5]
+        mi = m0 if i == 0 else (m1 if i == 1 else m2)
+        out[3 + i] = mi - hm - j
+        out[6 + i] = hm + j
+
+
+@njit(cache=True)
+def _end_forces_into(xa, xb, Ra, Rb, sig, W, out):
+    """:func:`_end_forces_from` for the frames Ra, Rb: the midpoint frame C, Jinv and Hc computed exactly
+    as in :func:`strain_and_B_into`, without the strain matrix. W [8, 3, 3] is scratch space."""
+    Q, E2, JL, Jinv, T1, C, Hc = W[0], W[1], W[2], W[3], W[4], W[5], W[6]
+    for i in range(3):
+        for j in range(3):
+            Q[i, j] = Ra[0, i] * Rb[0, j] + Ra[1, i] * Rb[1, j] + Ra[2, i] * Rb[2, j]
+    p0, p1, p2 = _logm3_s(Q)
+    _expm_i(0.5 * p0, 0.5 * p1, 0.5 * p2, E2)
+    _mm_i(Ra, E2, C)
+    th = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if th < 1e-3:
+        dl = 1.0 / 12.0 + th * th / 720.0
+    else:
+        dl = 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
+    _lincomb_i(1.0, -0.5, dl, p0, p1, p2, JL)  # J_l⁻¹(ψ)
+    for i in range(3):
+        for j in range(3):
+            Jinv[i, j] = JL[i, 0] * Ra[j, 0] + JL[i, 1] * Ra[j, 1] + JL[i, 2] * Ra[j, 2]
+    _, bh, ch = _coeffs(0.5 * th)
+    _lincomb_i(1.0, -bh, ch, 0.5 * p0, 0.5 * p1, 0.5 * p2, E2)  # J_r(ψ/2)
+    _mm_i(C, E2, T1)
+    _mm_i(T1, Jinv, Hc)
+    for i in range(3):
+        for j in range(3):
+            Hc[i, j] *= 0.5
+    _end_forces_from(xa, xb, C, Hc, Jinv, sig, out)
 
 
 @njit(cache=True)
