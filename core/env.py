@@ -140,13 +140,18 @@ class InsertionEnv(gym.Env):
 
     @classmethod
     def from_config(cls, config: Any, **kwargs: Any) -> InsertionEnv:
-        """An env with the run config's task, backend and segmenter (``kwargs`` override, e.g. ``stage``)."""
+        """An env with the run config's task, backend, segmenter, renderer and camera resolution.
+
+        ``kwargs`` override, e.g. ``stage`` or ``task`` (a case's diameter).
+        """
         args = {
             "task": config.task,
             "backend": config.backend.type,
             "backend_options": dict(config.backend.options),
             "segmenter": config.segmenter.type,
             "segmenter_options": dict(config.segmenter.options),
+            "renderer": config.perception.renderer,
+            "resolution": config.perception.resolution,
         }
         args.update(kwargs)
         return cls(**args)

@@ -39,9 +39,7 @@ def components(cfg: RunConfig, diameter_mm: float) -> dict[str, Any]:
         return _CACHE[key]
     reg = get_registry()
     task = cfg.task if diameter_mm == cfg.task.rod.diameter_mm else cfg.task.with_diameter(diameter_mm)
-    env = InsertionEnv(task, backend=cfg.backend.type, backend_options=cfg.backend.options,
-                       segmenter=cfg.segmenter.type, segmenter_options=cfg.segmenter.options,
-                       renderer=cfg.perception.renderer, resolution=cfg.perception.resolution, registry=reg)
+    env = InsertionEnv.from_config(cfg, task=task, registry=reg)
     built = {
         "task": task,
         "plant": EnvPlant(env, cfg.perception.estimator, registry=reg),
