@@ -953,31 +953,37 @@ def banded_solve(ab, rhs, bw):
     False for a non-finite or exactly singular matrix.
     """
     n = rhs.shape[0]
-    A = ab.copy()
+    nr = 2 * bw + 1
+    T = np.empty((n, nr))  # T[j, bw + i − j] = A_ij: column j contiguous (the inner loops run down columns)
     y = rhs.copy()
     for j in range(n):
         if not np.isfinite(y[j]):
             return y, False
-        for r in range(2 * bw + 1):
-            if not np.isfinite(A[r, j]):
+        for r in range(nr):
+            v = ab[r, j]
+            if not np.isfinite(v):
                 return y, False
+            T[j, r] = v
     for k in range(n):
-        piv = A[bw, k]
+        piv = T[k, bw]
         if not (abs(piv) > 1e-8 * abs(ab[bw, k])) or piv == 0.0:
             return banded_solve_pivoting(ab, rhs, bw)
         last = min(n - 1, k + bw)
         yk = y[k]
-        for i in range(k + 1, last + 1):
-            lik = A[bw + i - k, k] / piv
-            if lik != 0.0:
-                for j in range(k + 1, last + 1):
-                    A[bw + i - j, j] -= lik * A[bw + k - j, j]
-                y[i] -= lik * yk
+        for i in range(k + 1, last + 1):  # multipliers, kept in column k
+            lik = T[k, bw + i - k] / piv
+            T[k, bw + i - k] = lik
+            y[i] -= lik * yk
+        for j in range(k + 1, last + 1):
+            akj = T[j, bw + k - j]
+            if akj != 0.0:
+                for i in range(k + 1, last + 1):
+                    T[j, bw + i - j] -= T[k, bw + i - k] * akj
     for i in range(n - 1, -1, -1):
         acc = y[i]
         for j in range(i + 1, min(n - 1, i + bw) + 1):
-            acc -= A[bw + i - j, j] * y[j]
-        y[i] = acc / A[bw, i]
+            acc -= T[j, bw + i - j] * y[j]
+        y[i] = acc / T[i, bw]
     return y, True
 
 
