@@ -1174,10 +1174,13 @@ def _rot_err(Rt, R):
 
 
 @njit(cache=True)
-def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
-    """Newton with line search for one rod (``M`` as in :func:`_evaluate`); returns (x, R, converged,
-    iterations, reason code, residual, diagnostics of x as :func:`_evaluate`). Mirrors
-    :func:`.solver.newton` for a single member.
+def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter, el0, r0, pre_ev, pre_ok):
+    """Newton with line search for one rod (``M`` as in :func:`_evaluate`) from (x0, R0), whose element
+    kernel output and evaluation are ``el0``, ``r0``; ``pre_ev`` (if ``pre_ok``) is its evaluation with the
+    Newton matrix (projected contact Hessians as ``project_default``), e.g. from a branch with the same
+    start. Returns (x, R, converged, iterations, reason code, residual, diagnostics of x as
+    :func:`_evaluate`, the first Newton-matrix evaluation and whether it is one ``pre_ev`` could be).
+    Mirrors :func:`.solver.newton` for a single member.
 
     The full-step trial of each Newton direction is evaluated with element tangents: when it is accepted
     (the usual case) they are the next iteration's, and its diagnostics are the final ones, so the
@@ -1188,17 +1191,15 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
     x, R = x0.copy(), R0.copy()
     ell_mean, length, ghat = par[P_ELL], par[P_LEN], par[P_GHAT]
     min_alpha = par[P_MINALPHA]
-    el0 = _elements1(x, R, M, False)
-    r0 = _assemble(x, R, M, el0, False, project_default)
     res, feas, scale = r0[0], r0[3], r0[5]
     allfin = True
     for i in range(res.shape[0]):
         if not np.isfinite(res[i]):
             allfin = False
     if not feas:
-        return x, R, False, 0, START_INFEASIBLE, np.inf, r0
+        return x, R, False, 0, START_INFEASIBLE, np.inf, r0, r0, False
     if not allfin:
-        return x, R, False, 0, START_NONFINITE, np.inf, r0
+        return x, R, False, 0, START_NONFINITE, np.inf, r0, r0, False
     norm = _scaled_norm(res, ell_mean)
     tol = par[P_TOL] + 1e-8 * scale
     err = 0.0
@@ -1209,18 +1210,23 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
             err = max(err, dx, dr * 1e-3)
     band_pending = err > 1e-13
     if norm <= tol and not band_pending:
-        return x, R, True, 0, OK, norm, r0
+        return x, R, True, 0, OK, norm, r0, r0, False
     iters = 0
     nd = 6 * n
     cur_ev, cur_ok = r0, True  # diagnostics of the current iterate (if cur_ok)
+    ev1, ev1_ok = r0, False
     next_el, next_ok = el0, False  # element tangents of the current iterate (if next_ok)
     for _it in range(max_iter):
         near = norm < 1e-1 and not band_pending
         proj = False if near else project_default
         if next_ok:
             ev = _assemble(x, R, M, next_el, True, proj)
+        elif _it == 0 and pre_ok and proj == project_default:
+            ev = pre_ev
         else:
             ev = _evaluate(x, R, M, True, proj)
+        if _it == 0:
+            ev1, ev1_ok = ev, proj == project_default
         cur_ev, cur_ok = ev, True
         ra, ab, e0, g0 = ev[0], ev[1], ev[2], ev[4]
         rhs = -ra
@@ -1232,7 +1238,7 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
                     rhs[6 * k + 3 + i] = rot[i]
         dq, ok = banded_solve(ab, rhs, bw)
         if not ok:
-            return x, R, False, iters, SINGULAR, norm, cur_ev
+            return x, R, False, iters, SINGULAR, norm, cur_ev, ev1, ev1_ok
         iters += 1
         n0 = norm
         have, b_acc = False, False
@@ -1299,7 +1305,7 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
                 b_acc = l_acc
                 have = True
         if not have:
-            return x, R, False, iters, NO_FEASIBLE, norm, cur_ev
+            return x, R, False, iters, NO_FEASIBLE, norm, cur_ev, ev1, ev1_ok
         x, R = b_x.copy(), b_R.copy()
         cur_ev, cur_ok = b_ev, True
         next_el, next_ok = b_el, b_el_ok
@@ -1320,36 +1326,47 @@ def solve_member(x0, R0, xtar, Rtar, M, project_default, max_iter):
         if not band_pending and (norm <= tol or (small and norm <= 1e4 * tol)):
             if not cur_ok:
                 cur_ev = _evaluate(x, R, M, False, project_default)
-            return x, R, True, iters, OK, norm, cur_ev
+            return x, R, True, iters, OK, norm, cur_ev, ev1, ev1_ok
     if not cur_ok:
         cur_ev = _evaluate(x, R, M, False, project_default)
-    return x, R, False, iters, BAND_PENDING if band_pending else MAX_ITER, norm, cur_ev
+    return x, R, False, iters, BAND_PENDING if band_pending else MAX_ITER, norm, cur_ev, ev1, ev1_ok
 
 
 @njit(cache=True)
-def _member(b, a, o):
-    """Solve member ``b`` of the batch inputs ``a`` and write its results into the outputs ``o``."""
-    X0, R0, XT, RT, FIX, XH, RH, VH, WH, EP, ST, NL, SL = (
-        a[0],
-        a[1],
-        a[2],
-        a[3],
-        a[4],
-        a[5],
-        a[6],
-        a[7],
-        a[8],
-        a[9],
-        a[10],
-        a[11],
-        a[12],
-    )
-    M = (XH[b], RH[b], VH[b], WH[b], EP[b], ST[b], NL[b], SL[b], FIX[b], a[13], a[14], a[15], a[16], a[17],
-         a[18], a[19], a[20], a[21], a[22], a[23], a[24])  # fmt: skip
-    x0, r0 = X0[b], R0[b]
-    if a[27][b] and not _evaluate(x0, r0, M, False, a[25])[3]:  # preferred start infeasible: the committed one
-        x0, r0 = XH[b], RH[b]
-    x, R, c, it, cd, rn, ev = solve_member(x0, r0, XT[b], RT[b], M, a[25], a[26])
+def _member_model(b, a):
+    """The committed state and model tuple ``M`` of member ``b`` (see :func:`_evaluate`)."""
+    return (a[5][b], a[6][b], a[7][b], a[8][b], a[9][b], a[10][b], a[11][b], a[12][b], a[4][b], a[13], a[14],
+            a[15], a[16], a[17], a[18], a[19], a[20], a[21], a[22], a[23], a[24])  # fmt: skip
+
+
+@njit(cache=True)
+def _start(b, a, M):
+    """Start of member ``b``: x0 (the committed configuration where x0 is flagged and infeasible), with its
+    element kernel output and evaluation."""
+    x0, R0 = a[0][b], a[1][b]
+    el0 = _elements1(x0, R0, M, False)
+    r0 = _assemble(x0, R0, M, el0, False, a[25])
+    if a[27][b] and not r0[3]:  # preferred start infeasible: the committed one
+        x0, R0 = a[5][b], a[6][b]
+        el0 = _elements1(x0, R0, M, False)
+        r0 = _assemble(x0, R0, M, el0, False, a[25])
+    return x0, R0, el0, r0
+
+
+@njit(cache=True)
+def _same_start(a, b, c):
+    """Members ``b`` and ``c`` start from the same committed state, configuration and prescribed nodes."""
+    same = np.array_equal(a[0][b], a[0][c]) and np.array_equal(a[1][b], a[1][c])  # start (targets may differ)
+    same = same and np.array_equal(a[4][b], a[4][c])  # prescribed nodes
+    same = same and np.array_equal(a[5][b], a[5][c]) and np.array_equal(a[6][b], a[6][c])  # committed x, R
+    same = same and np.array_equal(a[7][b], a[7][c]) and np.array_equal(a[8][b], a[8][c])  # v, w
+    same = same and np.array_equal(a[9][b], a[9][c]) and np.array_equal(a[10][b], a[10][c])  # eps_p, stretch
+    return same and np.array_equal(a[11][b], a[11][c]) and np.array_equal(a[12][b], a[12][c])  # friction lag
+
+
+@njit(cache=True)
+def _write(b, o, res):
+    x, R, c, it, cd, rn, ev = res[0], res[1], res[2], res[3], res[4], res[5], res[6]
     o[0][b], o[1][b] = x, R
     o[2][b], o[3][b], o[4][b], o[5][b] = c, it, cd, rn
     o[6][b], o[7][b], o[8][b], o[9][b], o[10][b], o[11][b] = ev[6], ev[7], ev[8], ev[9], ev[10], ev[11]
@@ -1379,14 +1396,29 @@ def _outputs(X0, EP, S):
 
 @njit(cache=True)
 def _batch_serial(a, o):
-    for b in range(a[0].shape[0]):
-        _member(b, a, o)
+    """Members one after the other; branches that start from member 0's committed state (matched
+    branches of one decision, unflagged) share its start evaluation and first Newton matrix."""
+    M = _member_model(0, a)
+    x0, R0, el0, r0 = _start(0, a, M)
+    res = solve_member(x0, R0, a[2][0], a[3][0], M, a[25], a[26], el0, r0, r0, False)
+    _write(0, o, res)
+    ev1, ev1_ok = res[7], res[8]
+    for b in range(1, a[0].shape[0]):
+        Mb = _member_model(b, a)
+        if not a[27][0] and not a[27][b] and _same_start(a, 0, b):
+            rb = solve_member(x0, R0, a[2][b], a[3][b], Mb, a[25], a[26], el0, r0, ev1, ev1_ok)
+        else:
+            xb, Rb, elb, r0b = _start(b, a, Mb)
+            rb = solve_member(xb, Rb, a[2][b], a[3][b], Mb, a[25], a[26], elb, r0b, r0b, False)
+        _write(b, o, rb)
 
 
 @njit(cache=True, parallel=True)
 def _batch_parallel(a, o):
     for b in prange(a[0].shape[0]):
-        _member(b, a, o)
+        M = _member_model(b, a)
+        x0, R0, el0, r0 = _start(b, a, M)
+        _write(b, o, solve_member(x0, R0, a[2][b], a[3][b], M, a[25], a[26], el0, r0, r0, False))
 
 
 def solve_batch(args: tuple, S: int, threads: int = 1) -> tuple:
