@@ -90,6 +90,9 @@ def test_compiled_newton_commits_the_same_states_as_the_python_newton():
         model.compiled_newton = compiled
         outs.append([be.step(c, a) for a in acts] + be.step_batch([c, c], acts))
     model.compiled_newton = True
+    for (s1, _), (s2, _) in zip(outs[0][:2], outs[0][2:], strict=True):  # matched branches share work: exact
+        assert np.array_equal(s1.x, s2.x) and np.array_equal(s1.R, s2.R) and np.array_equal(s1.v, s2.v)
+        assert np.array_equal(s1.stretch, s2.stretch) and np.array_equal(s1.normal_lag, s2.normal_lag)
     for (s1, i1), (s2, i2) in zip(*outs, strict=True):
         assert i1.converged and i2.converged
         assert i1.newton_iterations == i2.newton_iterations
