@@ -1415,10 +1415,19 @@ def _batch_serial(a, o):
 
 @njit(cache=True, parallel=True)
 def _batch_parallel(a, o):
+    """Members on numba threads; the matched branches of member 0 share its start and first Newton
+    matrix, evaluated once beforehand."""
+    M = _member_model(0, a)
+    x0, R0, el0, r0 = _start(0, a, M)
+    ev1 = _assemble(x0, R0, M, _elements1(x0, R0, M, True), True, a[25])
     for b in prange(a[0].shape[0]):
-        M = _member_model(b, a)
-        x0, R0, el0, r0 = _start(b, a, M)
-        _write(b, o, solve_member(x0, R0, a[2][b], a[3][b], M, a[25], a[26], el0, r0, r0, False))
+        Mb = _member_model(b, a)
+        if b == 0 or (not a[27][0] and not a[27][b] and _same_start(a, 0, b)):
+            rb = solve_member(x0, R0, a[2][b], a[3][b], Mb, a[25], a[26], el0, r0, ev1, True)
+        else:
+            xb, Rb, elb, r0b = _start(b, a, Mb)
+            rb = solve_member(xb, Rb, a[2][b], a[3][b], Mb, a[25], a[26], elb, r0b, r0b, False)
+        _write(b, o, rb)
 
 
 def solve_batch(args: tuple, S: int, threads: int = 1) -> tuple:
