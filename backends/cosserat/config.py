@@ -13,7 +13,9 @@ class CosseratOptions:
     ``elements`` 0 means "use task.rod.elements". Contact acts at ``contact_samples`` points per
     element (1: the nodes, spheres of the rod radius) plus each chord's point closest to the entry
     edge; the compiled kernel handles 1 (more fall back to numpy). Friction is a tangential spring of
-    stiffness ``friction_stiffness_n_per_m`` bounded by Coulomb's law.
+    stiffness ``friction_stiffness_n_per_m`` bounded by Coulomb's law. ``batch_threads`` > 1 solves the
+    members of a ``step_batch`` in that many contiguous chunks on threads (the compiled solve releases
+    the GIL; results are bit-identical to one thread).
     """
 
     elements: int = 0

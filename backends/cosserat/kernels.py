@@ -12,9 +12,10 @@ follow calls into other modules, so a solver compiled elsewhere could keep a sta
 
 from __future__ import annotations
 
-import numba
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
 @njit(cache=True)
@@ -931,7 +932,8 @@ def strain_and_B_into(xa, xb, Ra, Rb, ell, xi, B, C, Hc, W):
 # path): residual and banded Newton matrix from the kernels above, a banded LU solve with partial
 # pivoting, the feasibility-preserving backtracking line search with Levenberg–Marquardt fallback and the
 # same convergence test, but per member and entirely compiled, so one substep of a whole batch is one
-# Python→numba call. Members are independent; the parallel variant spreads them over numba threads.
+# Python→numba call. Members are independent; with threads, contiguous chunks run on Python threads (the
+# compiled solve releases the GIL).
 # model parameters packed into one float array (index names)
 P_E, P_H, P_SY, P_GA, P_GJ, P_HT, P_HR, P_DT, P_DAMP = 0, 1, 2, 3, 4, 5, 6, 7, 8
 P_G0 = 9  # gravity 9, 10, 11
@@ -1394,7 +1396,7 @@ def _outputs(X0, EP, S):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _batch_serial(a, o):
     """Members one after the other; branches that start from member 0's committed state (matched
     branches of one decision, unflagged) share its start evaluation and first Newton matrix."""
@@ -1413,21 +1415,7 @@ def _batch_serial(a, o):
         _write(b, o, rb)
 
 
-@njit(cache=True, parallel=True)
-def _batch_parallel(a, o):
-    """Members on numba threads; the matched branches of member 0 share its start and first Newton
-    matrix, evaluated once beforehand."""
-    M = _member_model(0, a)
-    x0, R0, el0, r0 = _start(0, a, M)
-    ev1 = _assemble(x0, R0, M, _elements1(x0, R0, M, True), True, a[25])
-    for b in prange(a[0].shape[0]):
-        Mb = _member_model(b, a)
-        if b == 0 or (not a[27][0] and not a[27][b] and _same_start(a, 0, b)):
-            rb = solve_member(x0, R0, a[2][b], a[3][b], Mb, a[25], a[26], el0, r0, ev1, True)
-        else:
-            xb, Rb, elb, r0b = _start(b, a, Mb)
-            rb = solve_member(xb, Rb, a[2][b], a[3][b], Mb, a[25], a[26], elb, r0b, r0b, False)
-        _write(b, o, rb)
+_POOLS: dict[int, ThreadPoolExecutor] = {}  # worker threads by count, kept between calls
 
 
 def solve_batch(args: tuple, S: int, threads: int = 1) -> tuple:
@@ -1440,13 +1428,23 @@ def solve_batch(args: tuple, S: int, threads: int = 1) -> tuple:
     fn, sliding, normal, points, anchors, contact force, minimum gap, contact count), batch axis first.
     """
     outs = _outputs(args[0], args[9], S)
-    if threads > 1 and args[0].shape[0] > 1:
-        before = numba.get_num_threads()
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        try:
-            _batch_parallel(args, outs)
-        finally:
-            numba.set_num_threads(before)
-    else:
+    nb = args[0].shape[0]
+    threads = min(threads, nb)
+    if threads <= 1:
         _batch_serial(args, outs)
+        return outs
+    # contiguous chunks on Python threads; the compiled solve releases the GIL (same compiled code as
+    # the serial call, so no second compilation)
+    pool = _POOLS.get(threads)
+    if pool is None:
+        pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="cosserat-batch")
+    bounds = np.linspace(0, nb, threads + 1).round().astype(int)
+    per = [k for k in range(len(args)) if isinstance(args[k], np.ndarray) and k not in range(13, 25)]
+
+    def run(lo: int, hi: int) -> None:
+        a = tuple(args[k][lo:hi] if k in per else args[k] for k in range(len(args)))
+        _batch_serial(a, tuple(o[lo:hi] for o in outs))
+
+    for f in [pool.submit(run, int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]:
+        f.result()
     return outs

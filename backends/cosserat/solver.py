@@ -292,7 +292,7 @@ def newton_compiled(
 
     Same algorithm and convergence test, run per member inside numba (:mod:`.newton_kernel`); the
     projected/exact contact Hessian switch is decided per member (in :func:`newton` by the whole batch).
-    With ``threads`` > 1 the members are spread over that many numba threads. Members flagged in
+    With ``threads`` > 1 the members run in that many chunks on threads. Members flagged in
     ``fallback`` start from the committed configuration ``hist`` instead of (x, R)
     when (x, R) penetrates the holder.
     """

@@ -128,7 +128,6 @@ def test_closed_form_elastic_section_matches_the_fibre_loop(fac):
         assert en2 == pytest.approx(en, rel=1e-12)
 
 
-@pytest.mark.slow
 def test_batch_on_two_threads_commits_the_same_states_as_serial():
     from rodforesight.core.cases import InsertionCase
     from rodforesight.core.registry import get_registry
