@@ -19,7 +19,7 @@ from rodforesight.core.geometry import rotvec_to_matrix, tangent_from_tilt, tilt
 from rodforesight.core.policy import Frame
 from rodforesight.core.task import Stage2Spec, TaskSpec
 
-from .servo import bounded
+from .lever import bounded, lever_compensation
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class GeometryExpert:
             advance = 1.0
         d_tip = np.array([-c.position_gain * tip[0], float(s.bounds.high[1]) * advance,
                           -c.position_gain * tip[2]])
-        d_pos = d_tip - np.cross(np.radians(d_rot), lever)
+        d_pos = lever_compensation(d_tip, d_rot, lever)
         a = np.concatenate([d_pos, d_rot])
         a, _ = s.bounds.clip(a)
         return a

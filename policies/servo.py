@@ -3,8 +3,8 @@
 It acts on perception estimates only. Estimates are propagated with the commanded motion and
 smoothed (position gain 0.65, tilt gain 0.35, tilt innovation capped at 1°); the servo is
 proportional (gain 0.65) on each component with axial attenuation α = exp[−(ρ/σ_r)² − (ψ/σ_φ)²]
-and a 0.5° tilt deadband; commands are bounded to [−1, 1] mm and [−1, 1]°. Hand-off: radial ≤ 1.5 mm, |d − d*| ≤ 1.5 mm,
-tilt ≤ 3°, then five consecutive valid frames with zero motion.
+and a 0.5° tilt deadband; commands are bounded to [−1, 1] mm and [−1, 1]°. Hand-off: radial
+≤ 1.5 mm, |d − d*| ≤ 1.5 mm, tilt ≤ 3°, then five consecutive valid frames with zero motion.
 """
 
 from __future__ import annotations
@@ -13,29 +13,15 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.geometry import tangent_from_tilt
 from rodforesight.core.policy import Frame
 from rodforesight.core.task import Stage1Spec, TaskSpec
 
-
-def lever_compensation(d_tip: np.ndarray, d_rot_deg: np.ndarray, lever: np.ndarray) -> np.ndarray:
-    """Gripper translation that moves the tip by ``d_tip`` while the gripper turns by ``d_rot_deg``.
-
-    A rigid rotation Δr about the gripper moves the tip by Δr × lever (lever = tip − gripper), so the
-    translation is Δtip − Δr × lever.
-    """
-    return np.asarray(d_tip) - np.cross(np.radians(d_rot_deg), lever)
-
-
-def bounded(vec: np.ndarray, limit: float) -> np.ndarray:
-    """Scale a vector uniformly so that no component exceeds ``limit`` (keeps its direction)."""
-    m = float(np.max(np.abs(vec)))
-    return vec if m <= limit else vec * (limit / m)
+from .lever import tip_motion
 
 
 def lever_from_estimate(g: np.ndarray, lever_mm: float) -> np.ndarray:
     """Tip − gripper for a straight rod with the estimated tilt (hole frame, mm)."""
-    from rodforesight.core.geometry import tangent_from_tilt
-
     return lever_mm * tangent_from_tilt(g[3], g[4])
 
 
@@ -125,6 +111,6 @@ class Stage1Servo:
         # The filter still predicts the full rigid motion, rotation included.
         d_pos = np.clip(d_tip, s.bounds.low_array[:3], s.bounds.high_array[:3])
         self._last_rotation = d_rot
-        self._last_tip_motion = d_pos + np.cross(np.radians(d_rot), lever)
+        self._last_tip_motion = tip_motion(d_pos, d_rot, lever)
         self.motions += 1
         return np.concatenate([d_pos, d_rot])

@@ -9,7 +9,8 @@ from rodforesight.core.cases import InsertionCase
 from rodforesight.core.policy import Frame
 from rodforesight.core.runner import EpisodeResult, run_stage1
 from rodforesight.core.task import TaskSpec
-from rodforesight.policies.servo import Stage1Servo, lever_compensation
+from rodforesight.policies.lever import lever_compensation, tip_motion
+from rodforesight.policies.servo import Stage1Servo
 
 from .rigid import RigidPlant
 
@@ -64,5 +65,4 @@ def test_lever_compensation_keeps_tip_fixed_for_pure_rotation():
     lever = np.array([0.0, 80.0, 0.0])
     d_rot = np.array([0.5, 0.0, -0.5])
     d_pos = lever_compensation(np.zeros(3), d_rot, lever)
-    tip_motion = d_pos + np.cross(np.radians(d_rot), lever)
-    assert np.allclose(tip_motion, 0)
+    assert np.allclose(tip_motion(d_pos, d_rot, lever), 0)
