@@ -108,6 +108,26 @@ def _logm3_s(R):
     return f * w0, f * w1, f * w2
 
 
+@njit(cache=True, inline="always")
+def _fibre(eps, ep_old, E, H, sy, Et_, plastic):
+    """Bilinear return mapping of one fibre (linear kinematic hardening H): stress, tangent, plastic strain,
+    energy density."""
+    s_tr = E * (eps - ep_old)
+    et = E
+    dep = 0.0
+    if plastic:
+        xi = s_tr - H * ep_old
+        over = abs(xi) - sy
+        if over > 1e-9 * sy:  # on the yield surface at the start of a step: elastic tangent
+            dep = over / (E + H) * (1.0 if xi > 0 else -1.0)
+            et = Et_
+    ep = ep_old + dep
+    energy = 0.5 * E * (eps - ep) ** 2
+    if plastic:
+        energy += 0.5 * H * ep * ep + sy * abs(dep)
+    return s_tr - E * dep, et, ep, energy
+
+
 @njit(cache=True)
 def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
     """Stress resultants [6], tangent [6, 6] (if ``want_D``), updated fibre plastic strains, energy density."""
@@ -126,22 +146,10 @@ def section(strain, eps_p, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D=True):
     for f in range(nf):
         b0, b1, b2 = 1.0, -fz[f], fx[f]
         eps = strain[1] + strain[5] * fx[f] - strain[3] * fz[f]
-        s_tr = E * (eps - eps_p[f])
-        et = E
-        dep = 0.0
-        if plastic:
-            xi = s_tr - H * eps_p[f]
-            over = abs(xi) - sy
-            if over > 1e-9 * sy:  # on the yield surface at the start of a step: elastic tangent
-                dep = over / (E + H) * (1.0 if xi > 0 else -1.0)
-                et = Et_
-        s = s_tr - E * dep
-        ep = eps_p[f] + dep
+        s, et, ep, e_f = _fibre(eps, eps_p[f], E, H, sy, Et_, plastic)
         ep_new[f] = ep
         w = fw[f]
-        energy += w * (0.5 * E * (eps - ep) ** 2)
-        if plastic:
-            energy += w * (0.5 * H * ep * ep + sy * abs(dep))
+        energy += w * e_f
         sig[1] += w * s * b0
         sig[3] += w * s * b1
         sig[5] += w * s * b2
@@ -222,22 +230,10 @@ def _section_into(st, ep_old, fx, fz, fw, E, H, sy, GA, GJ, plastic, want_D, sum
     for f in range(nf):
         b1, b2 = -fz[f], fx[f]
         eps = st[1] + st[5] * fx[f] - st[3] * fz[f]
-        s_tr = E * (eps - ep_old[f])
-        et = E
-        dep = 0.0
-        if plastic:
-            xi = s_tr - H * ep_old[f]
-            over = abs(xi) - sy
-            if over > 1e-9 * sy:  # on the yield surface at the start of a step: elastic tangent
-                dep = over / (E + H) * (1.0 if xi > 0 else -1.0)
-                et = Et_
-        sv = s_tr - E * dep
-        ep = ep_old[f] + dep
+        sv, et, ep, e_f = _fibre(eps, ep_old[f], E, H, sy, Et_, plastic)
         ep_new[f] = ep
         w = fw[f]
-        energy += w * (0.5 * E * (eps - ep) ** 2)
-        if plastic:
-            energy += w * (0.5 * H * ep * ep + sy * abs(dep))
+        energy += w * e_f
         sig[1] += w * sv
         sig[3] += w * sv * b1
         sig[5] += w * sv * b2
