@@ -838,11 +838,10 @@ def _end_forces_from(xa, xb, C, Hc, Jinv, sig, out):
         out[6 + i] = hm + j
 
 
-@njit(cache=True)
-def _end_forces_into(xa, xb, Ra, Rb, sig, W, out):
-    """:func:`_end_forces_from` for the frames Ra, Rb: the midpoint frame C, Jinv and Hc computed exactly
-    as in :func:`strain_and_B_into`, without the strain matrix. W [8, 3, 3] is scratch space."""
-    Q, E2, JL, Jinv, T1, C, Hc = W[0], W[1], W[2], W[3], W[4], W[5], W[6]
+@njit(cache=True, inline="always")
+def _element_frames_into(Ra, Rb, Q, E2, JL, Jinv, T1, C, Hc):
+    """Relative rotation ψ = log(R_aᵀR_b) (returned), midpoint frame C = R_a exp(ψ/2), J_l⁻¹(ψ) R_aᵀ in
+    ``Jinv`` and Hc = ½ C J_r(ψ/2) J_l⁻¹(ψ) R_aᵀ; Q, E2, JL, T1 are scratch."""
     for i in range(3):
         for j in range(3):
             Q[i, j] = Ra[0, i] * Rb[0, j] + Ra[1, i] * Rb[1, j] + Ra[2, i] * Rb[2, j]
@@ -865,6 +864,15 @@ def _end_forces_into(xa, xb, Ra, Rb, sig, W, out):
     for i in range(3):
         for j in range(3):
             Hc[i, j] *= 0.5
+    return p0, p1, p2
+
+
+@njit(cache=True)
+def _end_forces_into(xa, xb, Ra, Rb, sig, W, out):
+    """:func:`_end_forces_from` for the frames Ra, Rb: the midpoint frame C, Jinv and Hc computed exactly
+    as in :func:`strain_and_B_into`, without the strain matrix. W [8, 3, 3] is scratch space."""
+    Q, E2, JL, Jinv, T1, C, Hc = W[0], W[1], W[2], W[3], W[4], W[5], W[6]
+    _element_frames_into(Ra, Rb, Q, E2, JL, Jinv, T1, C, Hc)
     _end_forces_from(xa, xb, C, Hc, Jinv, sig, out)
 
 
@@ -876,32 +884,11 @@ def strain_and_B_into(xa, xb, Ra, Rb, ell, xi, B, C, Hc, W):
     Same mathematics as :func:`.kinematics.element_strain` / :func:`.kinematics.strain_matrix`.
     """
     Q, E2, JL, Jinv, T1, Sdr, A1, A2 = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7]
-    for i in range(3):
-        for j in range(3):
-            Q[i, j] = Ra[0, i] * Rb[0, j] + Ra[1, i] * Rb[1, j] + Ra[2, i] * Rb[2, j]
-    p0, p1, p2 = _logm3_s(Q)
-    _expm_i(0.5 * p0, 0.5 * p1, 0.5 * p2, E2)
-    _mm_i(Ra, E2, C)
+    p0, p1, p2 = _element_frames_into(Ra, Rb, Q, E2, JL, Jinv, T1, C, Hc)
     d0, d1, d2 = xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]
     for i in range(3):
         xi[i] = (C[0, i] * d0 + C[1, i] * d1 + C[2, i] * d2) / ell
     xi[3], xi[4], xi[5] = p0 / ell, p1 / ell, p2 / ell
-    th = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-    if th < 1e-3:
-        dl = 1.0 / 12.0 + th * th / 720.0
-    else:
-        dl = 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
-    _lincomb_i(1.0, -0.5, dl, p0, p1, p2, JL)  # J_l⁻¹(ψ)
-    for i in range(3):
-        for j in range(3):
-            Jinv[i, j] = JL[i, 0] * Ra[j, 0] + JL[i, 1] * Ra[j, 1] + JL[i, 2] * Ra[j, 2]
-    _, bh, ch = _coeffs(0.5 * th)
-    _lincomb_i(1.0, -bh, ch, 0.5 * p0, 0.5 * p1, 0.5 * p2, E2)  # J_r(ψ/2)
-    _mm_i(C, E2, T1)
-    _mm_i(T1, Jinv, Hc)
-    for i in range(3):
-        for j in range(3):
-            Hc[i, j] *= 0.5
     # Sdr = Cᵀ [dr]×
     for i in range(3):
         c0, c1, c2 = C[0, i], C[1, i], C[2, i]
