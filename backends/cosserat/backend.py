@@ -21,9 +21,9 @@ from ...core.materials import get_material
 from ...core.task import TaskSpec
 from .assembly import History, Loads, RodModel
 from .config import CosseratOptions
-from .contact import HoleGeometry, commit_friction
-from .kinematics import expm, logm
-from .solver import compiled_supported, newton, newton_compiled
+from .contact import HoleGeometry
+from .kinematics import expm
+from .solver import committed_rates, compiled_supported, newton, newton_compiled
 
 
 @dataclass
@@ -326,23 +326,7 @@ class CosseratBackend(RodBackend):
         R0 = np.where(rigid[:, None, None, None], Rr, hist.R)
         out = solve(model, x0, R0, hist, loads, h, self.options.max_newton, self.options.force_tol_n, **kw)
         ok = out.converged & np.all(np.isfinite(out.x), (1, 2)) & np.all(np.isfinite(out.R), (1, 2, 3))
-        with np.errstate(invalid="ignore"):  # members that failed are discarded below
-            v_all = (out.x - hist.x) / h
-            w_all = logm(out.R @ np.swapaxes(hist.R, -1, -2)) / h
-        if model.hole is not None:
-            info = out.info
-            fr_all = commit_friction(
-                info["points"],
-                info["anchors"],
-                hist.normal_lag,
-                info["normal"],
-                info["fn"],
-                model.friction_k,
-                model.mu_s,
-                model.mu_d,
-                info["sliding"],
-                hist.slipping,
-            )
+        v_all, w_all, fr_all = committed_rates(model, hist, out, h)
         res = []
         for i, s in enumerate(states):
             if not out.converged[i]:

@@ -336,3 +336,20 @@ def newton_compiled(
         "anchors": anchors,
     }
     return NewtonResult(xo, Ro, conv.copy(), iters, reason, info)
+
+
+def committed_rates(model: RodModel, hist: History, out, dt: float):
+    """What a converged substep commits besides positions and frames: backward-Euler velocities ``v``,
+    angular velocities ``w`` and the friction history (stretch, lagged normal force, slip), or None for
+    the friction part when the model has no hole."""
+    from .contact import commit_friction
+
+    with np.errstate(invalid="ignore"):  # failed batch members are discarded by the caller
+        v = (out.x - hist.x) / dt
+        w = logm(out.R @ np.swapaxes(hist.R, -1, -2)) / dt
+    friction = None
+    if model.hole is not None:
+        info = out.info
+        friction = commit_friction(info["points"], info["anchors"], hist.normal_lag, info["normal"], info["fn"],
+                                   model.friction_k, model.mu_s, model.mu_d, info["sliding"], hist.slipping)
+    return v, w, friction

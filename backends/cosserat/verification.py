@@ -15,10 +15,10 @@ from ...core.materials import get_material
 from ...core.verification import CLAMP_MM, CaseResult, elastic_steel
 from .assembly import History, Loads, RodModel
 from .config import CosseratOptions
-from .contact import HoleGeometry, commit_friction
+from .contact import HoleGeometry
 from .kinematics import logm
 from .section import moment_curvature_closed_form
-from .solver import newton
+from .solver import committed_rates, newton
 from .statics import cantilever_model, solve_statics, straight_history
 
 
@@ -171,20 +171,7 @@ def run_bore(model: RodModel, hist: History, force: np.ndarray, steps: int, dt: 
             raise RuntimeError(out.reason[0])
         info = out.info
         gaps.append(float(info["min_gap"][0]))
-        stretch, nl, slip = commit_friction(
-            info["points"],
-            info["anchors"],
-            hist.normal_lag,
-            info["normal"],
-            info["fn"],
-            model.friction_k,
-            model.mu_s,
-            model.mu_d,
-            info["sliding"],
-            hist.slipping,
-        )
-        v = (out.x - hist.x) / dt
-        w = logm(out.R @ np.swapaxes(hist.R, -1, -2)) / dt
+        v, w, (stretch, nl, slip) = committed_rates(model, hist, out, dt)
         hist = History(out.x, out.R, v, w, info["eps_p"], stretch, nl if model.friction else 0 * nl, slip)
     return hist, np.asarray(gaps), info
 
