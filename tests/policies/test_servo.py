@@ -54,8 +54,8 @@ def test_tilt_innovation_is_capped_and_deadband_holds():
     before = servo.estimate.copy()
     servo.act(Frame(None, True, np.array([5.0, 0, -40, 10.0, 0.0])))  # 10° jump in measured tilt
     # the innovation is capped to 1°, then scaled by the tilt gain 0.35
-    assert servo.estimate[3] - before[3] - servo._last_rotation[0] == pytest.approx(0.35, abs=1e-9) or \
-        servo.estimate[3] == pytest.approx(before[3] + 0.35)
+    assert before[3] == 0.0  # no rotation was commanded inside the deadband, so nothing was propagated
+    assert servo.estimate[3] == pytest.approx(0.35, abs=1e-12)
     servo.reset({"lever_mm": 80.0})
     a = servo.act(Frame(None, True, np.array([5.0, 0, -40, 0.3, 0.2])))  # inside the 0.5° deadband
     assert np.all(a[3:] == 0)
