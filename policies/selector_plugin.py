@@ -8,6 +8,9 @@ SELECTORS: list[PluginSpec] = [
     PluginSpec("paper", "rodforesight.core.policy:PaperSelector",
                "the paper's rule: smallest predicted tilt, then radial error, then candidate index",
                options="rodforesight.core.policy:PaperSelectorOptions", role="selector"),
+    PluginSpec("disagreement", "rodforesight.policies.selectors:DisagreementSelector",
+               "the paper's rule on mean + kappa * std of a world-model ensemble's predictions",
+               options="rodforesight.policies.selectors:DisagreementSelectorOptions", role="selector"),
 ]
 
 

@@ -15,6 +15,9 @@ WORLD_MODELS: list[PluginSpec] = [
                "the paper's GRU world model on semantic frames (option checkpoint)",
                options="rodforesight.policies.world_models.gru.configuration:GRUWorldModelOptions",
                role="world_model"),
+    PluginSpec("gru-ensemble", "rodforesight.policies.world_models.gru.ensemble:GRUEnsembleWorldModel",
+               "the GRU replicas as one model: mean prediction, members for the disagreement selector",
+               options="rodforesight.policies.world_models.gru.ensemble:GRUEnsembleOptions", role="world_model"),
 ]
 
 

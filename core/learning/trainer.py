@@ -110,9 +110,19 @@ class EMA:
             model.load_state_dict(saved)
 
 
-def epoch_order(seed: int, epoch: int, n: int) -> np.ndarray:
-    """The data order of one epoch: a function of the seed and the epoch only."""
-    return np.random.default_rng([seed, epoch]).permutation(n)
+def epoch_order(seed: int, epoch: int, n: int, weights: np.ndarray | None = None) -> np.ndarray:
+    """The data order of one epoch: a function of the seed, the epoch (and the fixed sample weights) only.
+
+    Without weights a permutation; with weights ``n`` draws with replacement in proportion to them (a
+    trainable's balanced sampling, e.g. over phases), so an epoch has the same length either way.
+    """
+    rng = np.random.default_rng([seed, epoch])
+    if weights is None:
+        return rng.permutation(n)
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not w.sum() > 0:
+        raise ValueError(f"sample weights must be {n} finite non-negative values with a positive sum")
+    return rng.choice(n, size=n, replace=True, p=w / w.sum())
 
 
 class Trainer:
@@ -145,6 +155,10 @@ class Trainer:
         self.run_loss, self.run_n = 0.0, 0
         self.history: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
+        hook = getattr(model, "sample_weights", None)
+        self.weights = None if hook is None else np.asarray(hook(train.view), dtype=float)
+        if self.weights is not None:
+            self.extra["sampling"] = getattr(model, "sampling", "weighted")
 
     # ------------------------------------------------------------------ one step
     def _to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -255,7 +269,7 @@ class Trainer:
         batches = math.ceil(n / bs)
         done_here = 0
         while self.epoch < self.cfg.epochs:
-            order = epoch_order(self.cfg.seed, self.epoch, n)
+            order = epoch_order(self.cfg.seed, self.epoch, n, self.weights)
             t0 = time.perf_counter()
             start_pos = self.pos
             bar = tqdm(range(self.pos, batches), total=batches, initial=self.pos, disable=not self.cfg.progress,

@@ -76,6 +76,7 @@ class EpisodeResult:
     final_g: list[float] | None = None
     failure: str | None = None
     steps: list[StepRecord] = field(default_factory=list)
+    decisions: list[dict[str, Any]] = field(default_factory=list)  # Stage 2: one entry per chunk decision
     wall_s: float = 0.0
     snapshots: dict[str, Any] = field(default_factory=dict, repr=False)  # observations at hand-off and end
 
@@ -176,16 +177,19 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
             continue
         chunks = policy.propose(frames_for(policy, history[-spec.history:]), spec.proposals, rng)
         chunks, _ = spec.bounds.clip(chunks)
-        index = 0
+        index, predicted, spread = 0, None, None
         if world_model is not None and len(chunks) > 1:
-            predicted = world_model.predict(frames_for(world_model, history[-spec.history:]), chunks)
-            index = int(selector.select(predicted, chunks, spec.execute))
+            index, predicted, spread = choose_chunk(world_model, selector, frames_for(world_model,
+                                                    history[-spec.history:]), chunks, spec.execute)
+        start = rules.controls
         for action in chunks[index, : spec.execute]:
             frame, info = plant.apply(action)
             _record(result, 2, action, frame, info)
             verdict = rules.after(_true_g(frame), frame.valid, bool(info.converged), info.reason)
             if verdict.done:
                 break
+        result.decisions.append(decision_record(start, index, chunks, predicted, spread, result.steps,
+                                                rules.controls - start, spec.execute))
         if verdict.done:
             break
         if frame.valid:
@@ -195,6 +199,47 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
         result.failure = verdict.message(2)
     result.stage2_steps = rules.controls
     return frame
+
+
+def choose_chunk(world_model: WorldModel, selector: ChunkSelector, history: list[Frame], chunks: np.ndarray,
+                 execute: int) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """The selector's pick among ``chunks``, the (member-mean) prediction and the member spread.
+
+    A selector that declares ``uses_members = True`` gets every member's prediction ``[M, k, H + 1, 5]``
+    from a world model that offers ``predict_members`` (an ensemble); others get the mean prediction.
+    """
+    spread = None
+    if getattr(selector, "uses_members", False) and hasattr(world_model, "predict_members"):
+        members = np.asarray(world_model.predict_members(history, chunks), dtype=float)
+        predicted, spread = members.mean(axis=0), members.std(axis=0)
+        index = selector.select(predicted, chunks, execute, members=members)
+    else:
+        predicted = np.asarray(world_model.predict(history, chunks), dtype=float)
+        index = selector.select(predicted, chunks, execute)
+    index = int(index)
+    if not 0 <= index < len(chunks):
+        raise ValueError(f"selector {type(selector).__name__} chose chunk {index} of {len(chunks)}")
+    return index, predicted, spread
+
+
+def decision_record(control: int, index: int, chunks: np.ndarray, predicted: np.ndarray | None,
+                    spread: np.ndarray | None, steps: list[StepRecord], executed: int, execute: int) -> dict[str, Any]:
+    """One Stage 2 decision for the log: what was proposed, predicted and chosen, and what then happened.
+
+    ``predicted_errors``: per candidate the predicted [radial mm, tilt deg] after ``execute`` actions;
+    ``predicted_path`` / ``actual_path``: the chosen chunk's predicted and true geometry over the actions
+    actually executed (``executed`` may be short of ``execute`` when the stage ended inside the chunk).
+    """
+    rec: dict[str, Any] = {"control": int(control), "chosen": int(index), "executed": int(executed),
+                           "chunk_first_actions": np.round(chunks[:, 0], 6).tolist(),
+                           "actual_path": [s.true_g for s in steps[len(steps) - executed:]] if executed else []}
+    if predicted is not None:
+        at = predicted[:, min(execute, predicted.shape[1] - 1)]
+        rec["predicted_errors"] = np.round(np.stack([radial_error(at), tilt_error(at)], -1), 6).tolist()
+        rec["predicted_path"] = np.round(predicted[index, 1: executed + 1], 6).tolist()
+    if spread is not None:
+        rec["member_spread"] = np.round(spread[:, min(execute, spread.shape[1] - 1)], 6).tolist()
+    return rec
 
 
 def run_stage2_from_handoff(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None, task: TaskSpec,

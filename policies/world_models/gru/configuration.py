@@ -14,6 +14,9 @@ from rodforesight.core.task import Stage2Spec
 _BOUNDS = Stage2Spec().bounds
 G_SCALE = (2.5, 2.5, 15.0, 10.0, 10.0)  # s_g: mm, mm, mm, deg, deg
 DELTA_SCALE = (1.0, 1.0, 4.0, 8.0, 8.0)  # s_δ
+# Training settings per profile: the paper's 40 epochs, and a compact run that fits an hour on 2 CPU cores
+# with its three replicas (the architecture is the same; the encoder follows the policy checkpoint).
+PROFILES: dict[str, dict[str, Any]] = {"compact": {"epochs": 10}, "paper": {"epochs": 40}}
 
 
 def _default_encoder() -> dict[str, Any]:
@@ -72,6 +75,13 @@ class GRUWorldModelConfig:
             raise ValueError(f"gru.ema_decay={self.ema_decay} must lie in [0, 1)")
         if not isinstance(self.encoder, dict) or "encoder" not in self.encoder:
             raise ValueError("gru.encoder must be the policy's DiffusionConfig data (a table)")
+
+    @classmethod
+    def from_profile(cls, profile: str, **overrides: Any) -> GRUWorldModelConfig:
+        """The profile's settings (``compact`` or ``paper``) with ``overrides`` on top."""
+        if profile not in PROFILES:
+            raise ValueError(f"world-model profile {profile!r} is unknown; allowed: {', '.join(PROFILES)}")
+        return cls(**{"profile": profile, **PROFILES[profile], **overrides})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GRUWorldModelConfig:

@@ -14,6 +14,7 @@ Shapes: frames ``uint8 [B, T, V, H, W]``, chunks ``[B, K, H, 6]`` (physical unit
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -24,10 +25,32 @@ from rodforesight.policies.diffusion.modeling import ObservationEncoder
 from .configuration import GRUWorldModelConfig
 
 
+def balanced_weights(phase: np.ndarray, actions: np.ndarray, low: np.ndarray, high: np.ndarray,
+                     execute: int = 4) -> np.ndarray:
+    """Sampling weights of branch panels, balanced over phase and candidate diversity.
+
+    Each phase gets the same total weight; inside a phase a panel weighs in proportion to the spread of
+    its K candidates over the first ``execute`` actions (std over candidates of the actions normalised by
+    the Stage 2 bounds), relative to its phase's mean and clipped to [0.25, 4], so panels whose chunks
+    differ, where the world model decides something, are seen more often.
+    """
+    phase = np.asarray(phase).reshape(-1)
+    a = np.asarray(actions, dtype=float)[:, :, :execute]
+    span = np.where(high - low > 0, high - low, 1.0)
+    spread = ((a - low) / span).std(axis=1).mean(axis=(1, 2))
+    w = np.empty(len(phase))
+    for p in np.unique(phase):
+        m = phase == p
+        rel = spread[m] / max(spread[m].mean(), 1e-12)
+        w[m] = np.clip(rel, 0.25, 4.0) / m.sum()
+    return w / w.sum()
+
+
 class GRUWorldModelNet(nn.Module):
     """Encoder, source head, hidden initialiser, GRU and delta decoder; the world model's trainable."""
 
     batch_fields = ("frames", "actions", "g", "future_g", "action_valid")
+    sampling = "balanced over phase and candidate diversity"
 
     def __init__(self, cfg: GRUWorldModelConfig) -> None:
         super().__init__()
@@ -69,6 +92,11 @@ class GRUWorldModelNet(nn.Module):
         """Predicted geometry ``[B, K, H + 1, 5]`` for every action of every chunk."""
         y0, delta = self.rollout(self.encoder(frames), chunks)
         return torch.cat([y0[:, None, None].expand(-1, chunks.shape[1], 1, -1), y0[:, None, None] + delta], 2)
+
+    def sample_weights(self, view) -> np.ndarray:
+        """Per-panel sampling weights of a branch-store view (:func:`balanced_weights`)."""
+        return balanced_weights(view.column("phase"), view.column("actions"), self.action_low.cpu().numpy(),
+                                self.action_high.cpu().numpy())
 
     def loss_terms(self, y0: Tensor, delta: Tensor, g: Tensor, valid: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Paper loss terms: SmoothL1 of y/s_g against g/s_g (all steps) and of δ/s_δ against Δg/s_δ.

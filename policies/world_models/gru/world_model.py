@@ -71,7 +71,7 @@ class GRUWorldModel:
         """The untrained network; with ``policy_checkpoint`` its encoder copies the frozen policy's encoder."""
         from rodforesight.core.learning.checkpoint import load_tensors
 
-        cfg = GRUWorldModelConfig(**overrides)
+        cfg = GRUWorldModelConfig.from_profile(profile, **overrides)
         state = None
         if policy_checkpoint is not None:
             tensors, manifest = load_tensors(policy_checkpoint)
