@@ -36,12 +36,15 @@ class Stage2Variant:
     name: str
     stage2: dict
     world_model: dict = field(default_factory=lambda: {"type": "none", "options": {}})
+    selector: dict | None = None  # None: the configuration's selector
 
     def __post_init__(self) -> None:
         if not self.name:
             raise ValueError("a Stage 2 variant needs a name")
-        for slot in ("stage2", "world_model"):
+        for slot in ("stage2", "world_model", "selector"):
             comp = getattr(self, slot)
+            if comp is None and slot == "selector":
+                continue
             if not isinstance(comp, dict) or not isinstance(comp.get("type"), str):
                 raise ValueError(f"variant {self.name!r}: {slot} must be a table with a 'type', got {comp!r}")
 
@@ -82,10 +85,28 @@ def degrade_handoff(plant: Any, frame: Any, radial_mm: float, tilt_deg: float, r
     return plant.hold()
 
 
+def executed_prediction_errors(decisions: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per decision with a prediction: the chosen chunk's predicted vs true geometry after its executed
+    actions, as radial (mm) and tilt (°) error of the prediction (the executed-branch diagnostic)."""
+    radial, tilt, steps = [], [], []
+    for d in decisions:
+        if not d.get("predicted_path") or not d.get("actual_path"):
+            continue
+        diff = np.asarray(d["predicted_path"][-1], dtype=float) - np.asarray(d["actual_path"][-1], dtype=float)
+        radial.append(round(float(np.hypot(diff[0], diff[1])), 6))
+        tilt.append(round(float(np.hypot(diff[3], diff[4])), 6))
+        steps.append(int(d["executed"]))
+    return {"radial_mm": radial, "tilt_deg": tilt, "executed": steps}
+
+
 def _stage2_outcome(result: EpisodeResult, wall_s: float) -> dict[str, Any]:
     steps = [s for s in result.steps if s.stage == 2]
     g = result.final_g
+    chosen = [d["chosen"] for d in result.decisions]
     return {
+        "decisions": len(chosen),
+        "chosen_first_share": round(float(np.mean([c == 0 for c in chosen])), 4) if chosen else None,
+        "prediction_errors": executed_prediction_errors(result.decisions),
         "success": bool(result.stage2_success),
         "failure": result.failure,
         "controls": result.stage2_steps,
@@ -143,9 +164,11 @@ def paired_job(job: PairedJob) -> dict[str, Any]:
         t1 = time.perf_counter()
         policy = _build("policies", variant.stage2, registry, "stage2")
         world_model = _build("world_models", variant.world_model, registry, "world_model")
+        selector = parts["selector"] if variant.selector is None else _build("selectors", variant.selector,
+                                                                            registry, "selector")
         result = EpisodeResult(case.id, case.material, stage1_success=True)
         plant.env.state = handoff.copy()
-        frame = run_stage2_from_handoff(plant, policy, world_model, task, context, seed, result, parts["selector"])
+        frame = run_stage2_from_handoff(plant, policy, world_model, task, context, seed, result, selector)
         result.final_g = [float(v) for v in frame.info["geometry"].g]
         out["variants"][variant.name] = _stage2_outcome(result, time.perf_counter() - t1)
     return out
@@ -192,15 +215,23 @@ def _options(text: str, where: str) -> dict[str, Any]:
 
 
 def parse_variant(spec: str) -> Stage2Variant:
-    """A variant from ``[LABEL=]POLICY[:k=v,...][+WORLD_MODEL[:k=v,...]]``.
+    """A variant from ``[LABEL=]POLICY[:k=v,...][+WORLD_MODEL[:k=v,...]][@SELECTOR[:k=v,...]]``.
 
-    E.g. ``gru=diffusion+gru``, ``noisy-expert:noise=0.3``; the label defaults to the spec itself.
+    E.g. ``gru=diffusion+gru``, ``noisy-expert:noise=0.3``, ``ens=diffusion+gru-ensemble@disagreement:kappa=1``;
+    the label defaults to the spec itself; without ``@`` the configuration's selector is used.
     """
     text = spec.strip()
     label, sep, rest = text.partition("=")
-    if not sep or ":" in label or "+" in label:
+    if not sep or ":" in label or "+" in label or "@" in label:
         label, rest = "", text
-    policy, _, wm = rest.partition("+")
+    body, at, sel = rest.partition("@")
+    selector = None
+    if at:
+        stype, _, sopts = sel.partition(":")
+        if not stype.strip():
+            raise ValueError(f"variant {spec!r}: '@' must be followed by a selector name")
+        selector = {"type": stype.strip(), "options": _options(sopts, f"variant {spec!r}")}
+    policy, _, wm = body.partition("+")
     ptype, _, popts = policy.partition(":")
     wtype, _, wopts = wm.partition(":")
     if not ptype.strip():
@@ -209,13 +240,16 @@ def parse_variant(spec: str) -> Stage2Variant:
         label.strip() or rest.strip(),
         {"type": ptype.strip(), "options": _options(popts, f"variant {spec!r}")},
         {"type": wtype.strip() or "none", "options": _options(wopts, f"variant {spec!r}")},
+        selector,
     )
 
 
 def _inputs_hash(case: InsertionCase, cfg: RunConfig, variants: Sequence[Stage2Variant],
                  degrade: tuple[float, float] = (0.0, 0.0)) -> str:
     physics = {k: v for k, v in cfg.to_dict().items() if k not in ("executor", "output_dir")}
-    doc = {"case": case.to_dict(), "config": physics, "variants": [asdict(v) for v in variants]}
+    doc = {"case": case.to_dict(), "config": physics,
+           "variants": [{k: x for k, x in asdict(v).items() if not (k == "selector" and x is None)}
+                        for v in variants]}
     if any(degrade):
         doc["degrade"] = list(degrade)
     return "sha256:" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from rodforesight.core.cases import load_cases
 from rodforesight.core.cli.arguments import cases_dir
 from rodforesight.core.config import load_config
@@ -71,3 +73,30 @@ def test_degraded_handoff_reaches_the_asked_offset_and_tilt():
     g = np.asarray(row["degraded_true_g"])
     assert abs(np.hypot(g[0], g[1]) - 1.2) < 0.05 and abs(np.hypot(g[3], g[4]) - 1.5) < 0.05
     assert row["variants"]["expert"]["success"], "the expert recovers a legal, harder hand-off"
+
+
+def test_a_variant_may_name_its_selector_and_without_one_keeps_the_old_inputs_hash():
+    from rodforesight.core.evaluation.paired import Stage2Variant, _inputs_hash, parse_variant
+
+    v = parse_variant("ens=diffusion:threads=1+gru-ensemble@disagreement:kappa=0.5")
+    assert v.name == "ens" and v.world_model["type"] == "gru-ensemble"
+    assert v.selector == {"type": "disagreement", "options": {"kappa": 0.5}}
+    assert parse_variant("diffusion+gru").selector is None
+    with pytest.raises(ValueError, match="followed by a selector name"):
+        parse_variant("diffusion+gru@")
+    cfg = load_config()
+    case = load_cases(cases_dir() / "in_distribution.json")[0]
+    plain = Stage2Variant("s", {"type": "straight", "options": {}})
+    h = _inputs_hash(case, cfg, [plain])
+    assert h == _inputs_hash(case, cfg, [Stage2Variant("s", {"type": "straight", "options": {}}, selector=None)])
+    assert h != _inputs_hash(case, cfg, [Stage2Variant("s", {"type": "straight", "options": {}},
+                                                       selector={"type": "paper", "options": {}})])
+
+
+def test_executed_prediction_errors_compare_the_chosen_prediction_with_what_happened():
+    from rodforesight.core.evaluation.paired import executed_prediction_errors
+
+    d = {"executed": 4, "predicted_path": [[0, 0, 0, 0, 0]] * 3 + [[0.3, 0.4, 1.0, 1.0, 0.0]],
+         "actual_path": [[0, 0, 0, 0, 0]] * 3 + [[0.0, 0.0, 2.0, 0.0, 0.0]]}
+    out = executed_prediction_errors([d, {"executed": 4, "chosen": 0}])
+    assert out == {"radial_mm": [0.5], "tilt_deg": [1.0], "executed": [4]}
