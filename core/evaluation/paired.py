@@ -244,15 +244,39 @@ def parse_variant(spec: str) -> Stage2Variant:
     )
 
 
-def _inputs_hash(case: InsertionCase, cfg: RunConfig, variants: Sequence[Stage2Variant],
-                 degrade: tuple[float, float] = (0.0, 0.0)) -> str:
+def _inputs_hash(case: InsertionCase, cfg: RunConfig, degrade: tuple[float, float] = (0.0, 0.0)) -> str:
+    """What Stage 1 and the hand-off of a case depend on: the case, the physics config and the degradation."""
     physics = {k: v for k, v in cfg.to_dict().items() if k not in ("executor", "output_dir")}
-    doc = {"case": case.to_dict(), "config": physics,
-           "variants": [{k: x for k, x in asdict(v).items() if not (k == "selector" and x is None)}
-                        for v in variants]}
+    doc = {"case": case.to_dict(), "config": physics}
     if any(degrade):
         doc["degrade"] = list(degrade)
+    return _digest(doc)
+
+
+def _variant_hash(stage1: str, variant: Stage2Variant) -> str:
+    """What one variant's Stage 2 outcome depends on: the hand-off's inputs and the variant."""
+    v = {k: x for k, x in asdict(variant).items() if not (k == "selector" and x is None)}
+    return _digest({"stage1": stage1, "variant": v})
+
+
+def _digest(doc: Any) -> str:
     return "sha256:" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _reusable(path: Path, inputs: str, variants: Sequence[Stage2Variant]) -> tuple[dict | None, list[str]]:
+    """A case file's row if its Stage 1 inputs match, and the variants whose outcomes it already holds."""
+    if not path.exists():
+        return None, []
+    try:
+        row = json.loads(path.read_text())
+    except ValueError:
+        return None, []
+    if row.get("inputs") != inputs:
+        return None, []
+    held = row.get("variant_inputs", {})
+    done = [v.name for v in variants if v.name in row.get("variants", {}) and
+            held.get(v.name) == _variant_hash(inputs, v)]
+    return row, done
 
 
 def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequence[Stage2Variant], folder: Path,
@@ -260,7 +284,9 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
                degrade: tuple[float, float] = (0.0, 0.0)) -> list[dict[str, Any]]:
     """Every case's Stage 1 once and each variant's Stage 2 from its hand-off, one JSON per case in ``folder``.
 
-    Re-running resumes: a case file made from the same case, configuration and variants is kept; one made
+    Re-running resumes per case and per variant: a case file made from the same case and configuration
+    keeps the outcomes of the variants it already holds (each checked by its own inputs hash), and only
+    the missing variants run, from the same (deterministic, re-run and compared) hand-off; a file made
     from other inputs is run again. ``degrade`` = (radial mm, tilt °) moves every hand-off there first
     (:func:`degrade_handoff`), the same for every variant.
     """
@@ -271,23 +297,30 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
         raise ValueError(f"variant labels must be unique, got {names}")
     folder.mkdir(parents=True, exist_ok=True)
     rows: dict[str, dict] = {}
+    todo: list[tuple[InsertionCase, dict | None, tuple[Stage2Variant, ...]]] = []
     for c in cases:
-        path = folder / f"{c.id}.json"
-        if path.exists():
-            try:
-                row = json.loads(path.read_text())
-            except ValueError:
-                continue
-            if row.get("inputs") == _inputs_hash(c, cfg, variants, degrade):
-                rows[c.id] = row
-    todo = [c for c in cases if c.id not in rows]
-    jobs = [PairedJob(c.to_dict(), cfg.to_dict(), tuple(variants), tuple(degrade)) for c in todo]
+        inputs = _inputs_hash(c, cfg, degrade)
+        row, done = _reusable(folder / f"{c.id}.json", inputs, variants)
+        missing = tuple(v for v in variants if v.name not in done)
+        if row is not None and (not missing or not row["stage1_success"]):
+            rows[c.id] = row
+        else:
+            todo.append((c, row, missing))
+    jobs = [PairedJob(c.to_dict(), cfg.to_dict(), missing, tuple(degrade)) for c, _, missing in todo]
     with make_executor(cfg.executor) as ex:
         for i, res in ex.imap_unordered(paired_job, jobs, desc=desc, progress=progress):
-            case = todo[i]
+            case, old, missing = todo[i]
             if is_failure(res):
                 raise RuntimeError(f"case {case.id} failed: {res.describe()}")
-            res["inputs"] = _inputs_hash(case, cfg, variants, degrade)
+            inputs = _inputs_hash(case, cfg, degrade)
+            if old is not None:
+                if old.get("handoff_true_g") != res.get("handoff_true_g"):
+                    raise RuntimeError(f"case {case.id}: Stage 1 did not reproduce the stored hand-off; "
+                                       f"delete {folder / (case.id + '.json')} to run it afresh")
+                res = {**old, "variants": {**old["variants"], **res["variants"]}}
+            res["inputs"] = inputs
+            res["variant_inputs"] = {**res.get("variant_inputs", {}),
+                                     **{v.name: _variant_hash(inputs, v) for v in missing}}
             tmp = folder / f".{case.id}.json.tmp"
             tmp.write_text(json.dumps(res, indent=1) + "\n")
             tmp.replace(folder / f"{case.id}.json")

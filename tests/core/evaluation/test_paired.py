@@ -75,8 +75,8 @@ def test_degraded_handoff_reaches_the_asked_offset_and_tilt():
     assert row["variants"]["expert"]["success"], "the expert recovers a legal, harder hand-off"
 
 
-def test_a_variant_may_name_its_selector_and_without_one_keeps_the_old_inputs_hash():
-    from rodforesight.core.evaluation.paired import Stage2Variant, _inputs_hash, parse_variant
+def test_a_variant_may_name_its_selector_and_hashes_apart_only_when_it_does():
+    from rodforesight.core.evaluation.paired import Stage2Variant, _variant_hash, parse_variant
 
     v = parse_variant("ens=diffusion:threads=1+gru-ensemble@disagreement:kappa=0.5")
     assert v.name == "ens" and v.world_model["type"] == "gru-ensemble"
@@ -84,13 +84,35 @@ def test_a_variant_may_name_its_selector_and_without_one_keeps_the_old_inputs_ha
     assert parse_variant("diffusion+gru").selector is None
     with pytest.raises(ValueError, match="followed by a selector name"):
         parse_variant("diffusion+gru@")
-    cfg = load_config()
-    case = load_cases(cases_dir() / "in_distribution.json")[0]
     plain = Stage2Variant("s", {"type": "straight", "options": {}})
-    h = _inputs_hash(case, cfg, [plain])
-    assert h == _inputs_hash(case, cfg, [Stage2Variant("s", {"type": "straight", "options": {}}, selector=None)])
-    assert h != _inputs_hash(case, cfg, [Stage2Variant("s", {"type": "straight", "options": {}},
-                                                       selector={"type": "paper", "options": {}})])
+    h = _variant_hash("sha256:x", plain)
+    assert h == _variant_hash("sha256:x", Stage2Variant("s", {"type": "straight", "options": {}}, selector=None))
+    assert h != _variant_hash("sha256:x", Stage2Variant("s", {"type": "straight", "options": {}},
+                                                        selector={"type": "paper", "options": {}}))
+    assert h != _variant_hash("sha256:y", plain)
+
+
+def test_resume_runs_only_the_missing_variants_from_the_same_handoff(tmp_path):
+    import json
+
+    from rodforesight.core.evaluation.paired import run_paired
+
+    case = load_cases(cases_dir() / "in_distribution.json")[0]
+    cfg = load_config(overrides=['executor.type="serial"'])
+    straight = Stage2Variant("straight", {"type": "straight", "options": {}})
+    expert = Stage2Variant("expert", {"type": "expert", "options": {}})
+    first = run_paired([case], cfg, [straight], tmp_path, progress=False)[0]
+    path = tmp_path / f"{case.id}.json"
+    row = json.loads(path.read_text())
+    row["variants"]["straight"]["marker"] = "kept"  # proves the straight outcome is reused, not re-run
+    path.write_text(json.dumps(row))
+    both = run_paired([case], cfg, [straight, expert], tmp_path, progress=False)[0]
+    assert both["variants"]["straight"]["marker"] == "kept" and "expert" in both["variants"]
+    assert both["handoff_true_g"] == first["handoff_true_g"]
+    assert set(json.loads(path.read_text())["variant_inputs"]) == {"straight", "expert"}
+    changed = Stage2Variant("straight", {"type": "straight", "options": {}}, selector={"type": "paper"})
+    again = run_paired([case], cfg, [changed], tmp_path, progress=False)[0]
+    assert "marker" not in again["variants"]["straight"]  # a changed variant runs again
 
 
 def test_executed_prediction_errors_compare_the_chosen_prediction_with_what_happened():
