@@ -1,0 +1,285 @@
+"""``rodforesight reproduce``: the paper's results table on our simulator, one resumable row at a time.
+
+Each row is a paired run (:mod:`rodforesight.core.evaluation.paired`) of fixed controllers on a fixed case
+set: Stage 1 once per case, every staged controller from the same committed hand-off with the same seeds,
+the trivial Stage 2 reference (``straight``) and the privileged expert always beside the learned ones.
+The rows, their controllers and the paper's numbers are declared here, before anything runs; nothing is
+chosen from the outcomes. The report puts ours beside the paper's, with exact McNemar p-values between
+controllers on the same cases, per-material rates, failure reasons and a plot.
+
+Rows that need parts this project does not hold (weights of a profile that was not trained, the one-stage
+baselines' full-task demonstrations, a plugin that is not installed) are reported as not run, with the
+reason, never as numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rodforesight.core.cases import InsertionCase, load_cases
+from rodforesight.core.config import RunConfig, apply_override, build, versions
+from rodforesight.core.evaluation.paired import Stage2Variant, paired_markdown, paired_report, run_paired
+from rodforesight.core.registry import get_registry
+
+# The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
+# and the disagreement selector, and with the Transformer world-model plugin when it is installed.
+LEARNED = ("no-wm", "gru", "gru-ensemble", "transformer")
+REFERENCES = ("straight", "expert")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of the results table: a case set, overrides, the controllers and the paper's overall rates."""
+
+    name: str
+    title: str
+    cases: str  # a case file under the committed case sets
+    variants: tuple[str, ...]
+    paper: dict[str, float] = field(default_factory=dict)  # controller -> the paper's overall success (%)
+    target: dict[str, float] = field(default_factory=dict)  # controller -> our target overall success (%)
+    overrides: tuple[str, ...] = ()
+    limit: int | None = None
+    degrade: tuple[float, float] = (0.0, 0.0)
+    note: str = ""
+
+
+ROWS: tuple[Row, ...] = (
+    Row("id90", "90 in-distribution (flat rod end, realistic sensing)", "in_distribution.json",
+        (*REFERENCES, *LEARNED), paper={"no-wm": 88.9, "gru": 96.7}, target={"gru": 97.0}),
+    Row("id90-hemisphere", "90 in-distribution, hemispherical rod end", "in_distribution.json",
+        (*REFERENCES, "no-wm", "gru"), paper={"no-wm": 88.9, "gru": 96.7},
+        overrides=('task.rod.end.shape="hemisphere"',),
+        note="the paper's contact model is not stated; this row shows how much the conclusions depend on it"),
+    Row("id90-degraded", "90 in-distribution, hand-off moved to 1.2 mm / 1.5° (beyond the paper)",
+        "in_distribution.json", (*REFERENCES, "no-wm", "gru", "gru-ensemble"), degrade=(1.2, 1.5),
+        note="every hand-off is moved to a harder but legal one (Stage 1 tolerances 1.5 mm, 3°)"),
+    Row("generalisation", "256 generalisation", "generalisation.json", (*REFERENCES, "no-wm", "gru"),
+        paper={"gru": 87.5}, target={"gru": 90.0}),
+    Row("diameter-3", "3 mm rods", "diameter_3mm.json", (*REFERENCES, "no-wm", "gru"), paper={"gru": 68.9},
+        target={"gru": 80.0}, note="the shipped controller was trained on 4 mm rods only (no 2/4/6 mm set yet)"),
+    Row("diameter-5", "5 mm rods", "diameter_5mm.json", (*REFERENCES, "no-wm", "gru"), paper={"gru": 86.7},
+        target={"gru": 92.0}, note="the shipped controller was trained on 4 mm rods only (no 2/4/6 mm set yet)"),
+    Row("al6061", "6061-T6 rods, frozen controller", "material_al6061_t6.json", (*REFERENCES, "no-wm", "gru"),
+        paper={"gru": 93.3}, target={"gru": 95.0}),
+    Row("pa66", "PA66 rods, frozen controller", "material_pa66.json", (*REFERENCES, "no-wm", "gru"),
+        paper={"gru": 93.3}, target={"gru": 95.0}),
+    Row("cross-mujoco", "30 in-distribution on the MuJoCo backend (trained on native physics)",
+        "in_distribution.json", (*REFERENCES, "gru"), overrides=('backend.type="mujoco"',), limit=30,
+        note="compare with the first 30 cases of id90 (native Cosserat)"),
+    Row("cross-exudyn", "30 in-distribution on the Exudyn backend (trained on native physics)",
+        "in_distribution.json", (*REFERENCES, "gru"), overrides=('backend.type="exudyn"',), limit=30,
+        note="compare with the first 30 cases of id90 (native Cosserat)"),
+)
+
+# Rows of the paper's table this project cannot run yet, with the reason (reported, never filled in).
+MISSING: dict[str, str] = {
+    "one-stage diffusion (paper 1.1 %)": "needs the full-task demonstrations (privileged expert from the initial "
+                                         "pose all the way in), which are not collected yet",
+    "one-stage Transformer BC (paper 0.0 %)": "needs the same full-task demonstrations and its plugin",
+}
+
+
+def row_names() -> tuple[str, ...]:
+    """The names ``--only`` accepts."""
+    return tuple(r.name for r in ROWS)
+
+
+def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict[str, Stage2Variant | str]:
+    """The controllers by label: a variant, or the reason it cannot run (a missing plugin or weights)."""
+    reg = get_registry()
+    policy = {"type": "diffusion", "options": {"threads": threads, **_ckpt(weights.get("policy"))}}
+    gru = {"type": "gru", "options": {"threads": threads, **_ckpt(weights.get("gru"))}}
+    out: dict[str, Stage2Variant | str] = {
+        "straight": Stage2Variant("straight", {"type": "straight", "options": {}}),
+        "expert": Stage2Variant("expert", {"type": "expert", "options": {}}),
+        "no-wm": Stage2Variant("no-wm", policy),
+        "gru": Stage2Variant("gru", policy, gru),
+    }
+    members = weights.get("gru_replicas")
+    ens = {"type": "gru-ensemble", "options": {"threads": threads, **({"checkpoints": list(members)} if members
+                                                                        else {})}}
+    out["gru-ensemble"] = Stage2Variant("gru-ensemble", policy, ens, {"type": "disagreement", "options": {}})
+    if "transformer" in reg.names("world_models"):
+        tr = {"type": "transformer", "options": {"threads": threads, **_ckpt(weights.get("transformer"))}}
+        out["transformer"] = Stage2Variant("transformer", policy, tr)
+    else:
+        out["transformer"] = "the Transformer world-model plugin is not installed " \
+                             "(pip install -e plugins/rodforesight-transformer-wm)"
+    if profile != "compact" and not weights.get("policy"):
+        for name in LEARNED:
+            out[name] = f"profile {profile!r}: pass its trained weights (--policy-weights, --gru-weights)"
+    return out
+
+
+def _ckpt(path: str | None) -> dict[str, str]:
+    return {"checkpoint": str(path)} if path else {}
+
+
+def check_weights(profile: str, weights: dict[str, str]) -> None:
+    """Refuse to start when the learned controllers have no weights to run."""
+    for key in ("policy", "gru"):
+        path = weights.get(key)
+        if path and not Path(path).exists():
+            raise ValueError(f"--{key}-weights {path!r} does not exist")
+
+
+def _row_config(base: dict[str, Any], row: Row) -> RunConfig:
+    data = json.loads(json.dumps(base))
+    for assignment in row.overrides:
+        apply_override(data, assignment)
+    return build(RunConfig, data)
+
+
+def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant | str], out: Path, *,
+            cases_dir: Path, limit: int | None = None, only_variants: Sequence[str] = (),
+            progress: bool = True) -> dict[str, Any]:
+    """One row's paired run (resumable per case and per controller) and its report files."""
+    cfg = _row_config(base, row)
+    cases: list[InsertionCase] = load_cases(cases_dir / row.cases)
+    n = min(x for x in (row.limit, limit, len(cases)) if x is not None)
+    cases = cases[:n]
+    wanted = [v for v in row.variants if not only_variants or v in only_variants]
+    variants = [available[v] for v in wanted if isinstance(available[v], Stage2Variant)]
+    skipped = {v: available[v] for v in wanted if not isinstance(available[v], Stage2Variant)}
+    folder = out / row.name
+    t0 = time.perf_counter()
+    rows = run_paired(cases, cfg, variants, folder / "cases", desc=row.name, progress=progress,
+                      degrade=row.degrade)
+    report = paired_report(rows, [v.name for v in variants])
+    report["by_material"] = per_material(rows, [v.name for v in variants])
+    report["wall_s_this_run"] = round(time.perf_counter() - t0, 1)
+    report["row"] = {"name": row.name, "title": row.title, "cases": row.cases, "n": n, "overrides": row.overrides,
+                     "degrade": row.degrade, "paper": row.paper, "target": row.target, "note": row.note,
+                     "not_run": skipped}
+    (folder / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    (folder / "report.md").write_text(f"# {row.title}\n\n" + paired_markdown(report))
+    return report
+
+
+def per_material(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict[str, list[int]]]:
+    """Per material and controller: [overall successes, cases]."""
+    out: dict[str, dict[str, list[int]]] = {}
+    for r in rows:
+        m = out.setdefault(r["material"], {v: [0, 0] for v in names})
+        for v in names:
+            m[v][1] += 1
+            m[v][0] += int(bool(r["stage1_success"] and r["variants"].get(v, {}).get("success")))
+    return out
+
+
+def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weights: dict[str, str] | None = None,
+              only: Sequence[str] = (), limit: int | None = None, only_variants: Sequence[str] = (),
+              cases_dir: Path, progress: bool = True, log=print) -> dict[str, Any]:
+    """Run the rows (all, or ``only``) and write ``out/report.md`` / ``report.json`` and a plot."""
+    weights = dict(weights or {})
+    check_weights(profile, weights)
+    unknown = [r for r in only if r not in row_names()]
+    if unknown:
+        raise ValueError(f"--only {unknown[0]!r} is not a row; rows: {', '.join(row_names())}")
+    bad = [v for v in only_variants if v not in (*REFERENCES, *LEARNED)]
+    if bad:
+        raise ValueError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join((*REFERENCES, *LEARNED))}")
+    available = controllers(profile, weights)
+    out.mkdir(parents=True, exist_ok=True)
+    reports: dict[str, Any] = {}
+    previous = out / "report.json"
+    if previous.exists():
+        try:
+            reports = json.loads(previous.read_text()).get("rows", {})
+        except ValueError:
+            reports = {}
+    t0 = time.perf_counter()
+    for row in ROWS:
+        if only and row.name not in only:
+            continue
+        log(f"row {row.name}: {row.title}")
+        reports[row.name] = run_row(row, base, available, out, cases_dir=cases_dir, limit=limit,
+                                    only_variants=only_variants, progress=progress)
+    doc = {"profile": profile, "weights": weights, "rows": reports, "missing_rows": MISSING,
+           "wall_s_this_run": round(time.perf_counter() - t0, 1), "versions": versions()}
+    (out / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
+    (out / "report.md").write_text(reproduce_markdown(doc))
+    plot_rows(doc, out / "success.png")
+    return doc
+
+
+def _rate(v: dict[str, Any]) -> str:
+    return f"{100 * v['overall_rate']:.1f}"
+
+
+def reproduce_markdown(doc: dict[str, Any]) -> str:
+    """The results table (ours beside the paper's), McNemar tests, per material, failures, not-run rows."""
+    lines = [f"# RodForesight results on our simulator ({doc['profile']} profile)", "",
+             "Overall success counts every case from its initial pose (a Stage 1 miss fails every controller). "
+             "Staged controllers share each case's Stage 1 hand-off and seeds; McNemar is exact and two-sided.", "",
+             "| row | cases | Stage 1 | controller | Stage 2 | overall % | paper % | target % |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, rep in doc["rows"].items():
+        row = rep["row"]
+        for v, s in rep["variants"].items():
+            lines.append(f"| {name} | {rep['cases']} | {rep['stage1_success']}/{rep['cases']} | {v} | "
+                         f"{s['stage2_success']}/{s['handoffs']} | {_rate(s)} | {row['paper'].get(v, '–')} | "
+                         f"{row['target'].get(v, '–')} |")
+        for v, why in row.get("not_run", {}).items():
+            lines.append(f"| {name} | {rep['cases']} | – | {v} | not run: {why} | – | {row['paper'].get(v, '–')} | – |")
+    for what, why in doc.get("missing_rows", {}).items():
+        lines.append(f"| {what} | – | – | – | not run: {why} | – | – | – |")
+    lines += ["", "## McNemar between controllers on the same cases", "",
+              "| row | pair | only the first | only the second | p |", "| --- | --- | --- | --- | --- |"]
+    for name, rep in doc["rows"].items():
+        for pair, m in rep["mcnemar"].items():
+            lines.append(f"| {name} | {pair} | {m['a_only']} | {m['b_only']} | {m['p_value']:.4g} |")
+    lines += ["", "## Per material (overall successes / cases)", ""]
+    for name, rep in doc["rows"].items():
+        names = list(rep["variants"])
+        lines += [f"**{name}**", "", "| material | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+        for mat, per in sorted(rep.get("by_material", {}).items()):
+            lines.append(f"| {mat} | " + " | ".join(f"{per[v][0]}/{per[v][1]}" for v in names) + " |")
+        lines.append("")
+    lines += ["## Failure reasons", "", "| row | controller | reasons |", "| --- | --- | --- |"]
+    for name, rep in doc["rows"].items():
+        for v, s in rep["variants"].items():
+            reasons = ", ".join(f"{k}: {c}" for k, c in sorted(s["failures"].items())) or "–"
+            lines.append(f"| {name} | {v} | {reasons} |")
+    notes = [(n, r["row"]["note"]) for n, r in doc["rows"].items() if r["row"].get("note")]
+    if notes:
+        lines += ["", "## Notes", ""] + [f"- **{n}**: {t}" for n, t in notes]
+    lines += ["", f"Wall time of this invocation: {doc['wall_s_this_run']:.0f} s."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_rows(doc: dict[str, Any], path: Path) -> None:
+    """Grouped bars of overall success per row and controller, the paper's rates as markers."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    rows = list(doc["rows"].items())
+    if not rows:
+        return
+    names = [v for v in (*REFERENCES, *LEARNED) if any(v in r["variants"] for _, r in rows)]
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(rows), 3.6))
+    width = 0.8 / max(1, len(names))
+    for j, v in enumerate(names):
+        xs = [i + (j - (len(names) - 1) / 2) * width for i in range(len(rows))]
+        ys = [100 * r["variants"][v]["overall_rate"] if v in r["variants"] else 0.0 for _, r in rows]
+        ax.bar(xs, ys, width, label=v)
+        for x, (_, r) in zip(xs, rows, strict=True):
+            if v in r["row"]["paper"]:
+                ax.plot(x, r["row"]["paper"][v], "k_", markersize=12, mew=2)
+    ax.set_xticks(range(len(rows)), [n for n, _ in rows], rotation=20, ha="right")
+    ax.set_ylabel("overall success (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title("ours (bars) and the paper (black marks)")
+    ax.legend(fontsize=7, ncol=3, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
