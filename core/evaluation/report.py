@@ -68,6 +68,55 @@ def plot_errors(results: Sequence[EpisodeResult], path: Path) -> None:
     plt.close(fig)
 
 
+def write_film(result: EpisodeResult, path: Path, colours: np.ndarray, fps: float = 4.0) -> Path | None:
+    """An animated GIF of Stage 2: per decision the side and wrist labels the controller saw, and the tip's
+    lateral path so far with the chosen chunk's predicted (dashed) against its actual path (solid)."""
+    film = result.snapshots.get("film") or []
+    if not film or not result.decisions:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    paths = [np.array(d["actual_path"])[:, :2] if d.get("actual_path") else np.zeros((0, 2)) for d in result.decisions]
+    start = np.array(result.handoff_true_g[:2]) if result.handoff_true_g else np.zeros(2)
+    tip = np.concatenate([start[None], *paths])
+    span = max(0.6, float(np.abs(tip).max()) * 1.2)
+    images = []
+    for i, (frame, d) in enumerate(zip(film, result.decisions, strict=False)):
+        fig, axes = plt.subplots(1, 3, figsize=(9, 3.1))
+        for ax, view in zip(axes[:2], ("side", "wrist"), strict=True):
+            ax.imshow(colours[np.asarray(frame[view], dtype=int) % len(colours)], interpolation="nearest")
+            ax.set_title(view, fontsize=9)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        ax = axes[2]
+        done = np.concatenate([start[None], *paths[:i]])
+        ax.plot(done[:, 0], done[:, 1], color="0.6", lw=1)
+        if d.get("predicted_path"):
+            pred = np.array([done[-1], *np.array(d["predicted_path"])[:, :2]])
+            ax.plot(pred[:, 0], pred[:, 1], "r--o", ms=2, lw=1.2, label="predicted")
+        if d.get("actual_path"):
+            act = np.array([done[-1], *np.array(d["actual_path"])[:, :2]])
+            ax.plot(act[:, 0], act[:, 1], "b-o", ms=2, lw=1.2, label="actual")
+        ax.add_patch(plt.Circle((0, 0), 0.25, fill=False, color="k", ls=":"))
+        ax.set_xlim(-span, span)
+        ax.set_ylim(-span, span)
+        ax.set_aspect("equal")
+        ax.set_title(f"tip x-y (mm), decision {i + 1}: chunk {d['chosen']}", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+        fig.suptitle(f"{result.case_id} Stage 2 ({'success' if result.stage2_success else 'failure'})", fontsize=10)
+        fig.tight_layout()
+        fig.canvas.draw()
+        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]))
+        plt.close(fig)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path
+
+
 def write_snapshots(result: EpisodeResult, out: Path, cfg: RunConfig) -> None:
     """PNG panels of both views (labels in colour, depth) at hand-off and at the end of a case."""
     import matplotlib
@@ -83,8 +132,9 @@ def write_snapshots(result: EpisodeResult, out: Path, cfg: RunConfig) -> None:
         colours = [(0, 0, 0), (230, 120, 30), (40, 90, 220), (150, 150, 150), (60, 180, 75)]
     colours = np.asarray(colours)
     out.mkdir(parents=True, exist_ok=True)
+    write_film(result, out / f"{result.case_id}_stage2.gif", colours)
     for moment, obs in result.snapshots.items():
-        if obs is None:
+        if obs is None or moment == "film":
             continue
         fig, axes = plt.subplots(2, 2, figsize=(7, 7))
         for row, view in enumerate(("side", "wrist")):

@@ -175,6 +175,9 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
             if verdict.done:
                 break
             continue
+        if frame.observation is not None and "side" in frame.observation:
+            result.snapshots.setdefault("film", []).append(
+                {v: np.asarray(frame.observation[v], dtype=np.uint8) for v in ("side", "wrist")})
         chunks = policy.propose(frames_for(policy, history[-spec.history:]), spec.proposals, rng)
         chunks, _ = spec.bounds.clip(chunks)
         index, predicted, spread = 0, None, None
