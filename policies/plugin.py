@@ -23,6 +23,9 @@ POLICIES: list[PluginSpec] = [
     PluginSpec("diffusion", "rodforesight.policies.diffusion.policy:DiffusionPolicy",
                "Stage 2 diffusion policy on semantic frames (paper Sec. Stage 2; option checkpoint)",
                options="rodforesight.policies.diffusion.configuration:DiffusionPolicyOptions", role="stage2"),
+    PluginSpec("full-task-expert", "rodforesight.policies.full_task_expert:FullTaskExpert",
+               "privileged one-stage expert from the initial pose all the way in (full-task demonstrations)",
+               options="rodforesight.policies.expert:ExpertConfig", role="stage2"),
 ]
 
 

@@ -13,10 +13,28 @@ DART-style noise injection (``rodforesight collect --noise``): Stage 2 runs the 
 physics executes perturbed chunks and the rod visits off-nominal and contact states, while each sample's
 action label is the clean expert chunk planned at that state (the policy's ``label_chunks``). Each
 trajectory's record counts its samples from contact states and from off-nominal states.
+
+Diameter study (``collect --diameters 2,4,6``): each trajectory's rod diameter comes from the list by a
+Latin square over the case cycle, ``diameters[(material + grasp + hole cell + sweep) % len(diameters)]``
+(material 0..2, grasp 0..2, cell 0..31 as cycled above, ``sweep`` = completed passes over the 288
+combinations), so diameters are balanced and not confounded with material, grasp or hole cell; the pose
+draw is the same as without the flag. Such a case's id is ``demo-NNNNN-<d>mm`` and its ``extras`` hold the
+list; the attempts log and each trajectory's record (``info["diameter_mm"]``) carry its diameter.
+Without the flag every case is 4 mm and everything is exactly as before the flag existed.
+
+Full task (``collect --full-task``, the one-stage baselines' data): the configured Stage 2 policy is a
+full-task one (``full_task = True``, e.g. ``full-task-expert``): it runs from the case's initial pose as
+the only stage (:func:`run_full_task`: no Stage 1, no hand-off), logged from its first control, with the
+config's ``task.stage2`` as the one-stage spec (action box, control budget). Samples are cut along the
+whole trajectory the same way; far-from-hole samples carry the store's phase ``transition`` (the tip is
+outside the hole), and the record lists which samples the expert made in its ``approach`` mode
+(``info["approach_steps"]``, the samples' ``step`` values; the store has no ``approach`` phase code).
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,7 +46,7 @@ from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.materials import TRAINING_MATERIALS
 from rodforesight.core.policy import Frame, policy_frames
 from rodforesight.core.rollout.components import components
-from rodforesight.core.rollout.runner import run_episode
+from rodforesight.core.rollout.runner import EpisodeResult, run_episode, run_stage2_from_handoff
 
 
 @dataclass(frozen=True)
@@ -47,16 +65,35 @@ def val_cells(spec: CaseSetSpec, seed: int, count: int = 3) -> tuple[int, ...]:
     return tuple(sorted(int(c) for c in rng.choice(len(spec.grid), size=count, replace=False)))
 
 
-def demo_case(index: int, spec: CaseSetSpec, seed: int) -> InsertionCase:
-    """The ``index``-th training case: material, grasp and hole cell cycle; the pose is seeded."""
+def demo_case(index: int, spec: CaseSetSpec, seed: int,
+              diameters: Sequence[float] | None = None) -> InsertionCase:
+    """The ``index``-th training case: material, grasp and hole cell cycle; the pose is seeded.
+
+    ``diameters`` (the diameter study): the rod diameter by the Latin square of the module docstring;
+    ``None``: 4 mm, the case exactly as it has always been."""
     grid = spec.grid
     material = TRAINING_MATERIALS[index % 3]
     grasp = (index // 3) % 3
     cell = (index // 9) % len(grid)
     rng = np.random.default_rng([seed, index])
-    return InsertionCase(f"demo-{index:05d}", material, 4.0, grasp, tuple(grid[cell]),
+    case_id, diameter, extras = f"demo-{index:05d}", 4.0, {"hole_cell": cell}
+    if diameters:
+        diameter = diameter_of(index, len(grid), diameters)
+        case_id = f"{case_id}-{diameter:g}mm"
+        extras["diameters"] = [float(d) for d in diameters]
+    return InsertionCase(case_id, material, diameter, grasp, tuple(grid[cell]),
                          draw_initial(rng, spec.in_distribution), seed=seed * 10007 + index,
-                         extras={"hole_cell": cell})
+                         extras=extras)
+
+
+def diameter_of(index: int, cells: int, diameters: Sequence[float]) -> float:
+    """The ``index``-th trajectory's diameter: ``diameters[(material + grasp + cell + sweep) % n]`` over the
+    case cycle of :func:`demo_case` (``cells`` hole cells), so no factor of the cycle fixes the diameter."""
+    if not diameters:
+        raise ValueError("diameters must name at least one diameter")
+    combos = 9 * cells
+    k = index % 3 + (index // 3) % 3 + (index // 9) % cells + index // combos
+    return float(diameters[k % len(diameters)])
 
 
 class RecordingPlant:
@@ -156,8 +193,11 @@ def record_demo(job: CollectJob) -> Demonstration:
     task = c["task"]
     plant = RecordingPlant(c["plant"])
     lever = task.rod.length_mm - task.grasp.centre(case.grasp, task.rod)
-    result = run_episode(plant, case, task, c["stage1"], c["stage2"], None, seed=case.seed, lever_mm=lever,
-                         selector=c["selector"])
+    if is_full_task(c["stage2"]):
+        result = run_full_task(plant, case, task, c["stage2"], seed=case.seed, lever_mm=lever)
+    else:
+        result = run_episode(plant, case, task, c["stage1"], c["stage2"], None, seed=case.seed, lever_mm=lever,
+                             selector=c["selector"])
     if not result.success:
         return Demonstration(result, plant, c, None, result.failure)
     s2 = task.stage2
@@ -170,12 +210,42 @@ def record_demo(job: CollectJob) -> Demonstration:
     return Demonstration(result, plant, c, samples, None)
 
 
+def is_full_task(policy: Any) -> bool:
+    """Whether a Stage 2 policy drives the whole task from the initial pose (declares ``full_task = True``)."""
+    return bool(getattr(policy, "full_task", False))
+
+
+def run_full_task(plant: RecordingPlant, case: InsertionCase, task: Any, policy: Any, seed: int,
+                  lever_mm: float) -> EpisodeResult:
+    """The one-stage episode: ``policy`` from the case's initial configuration all the way in.
+
+    No Stage 1 runs and nothing is handed off: the plant switches to its Stage 2 rules (the config's
+    ``task.stage2``: one-stage action box, control budget, success rule) on the initial state at once,
+    so the recording starts with the first control. ``stage1_success`` is set (there is no Stage 1 to
+    fail), so ``result.success`` means the rod went in."""
+    t0 = time.perf_counter()
+    result = EpisodeResult(case.id, case.material)
+    plant.reset(case, seed)
+    context = {"task": task, "lever_mm": lever_mm, "diameter_mm": case.diameter_mm, "case": case}
+    result.stage1_success = True
+    frame = run_stage2_from_handoff(plant, policy, None, task, context, seed, result)
+    result.final_g = [float(v) for v in frame.info["geometry"].g]
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
 def collect_job(job: CollectJob) -> dict[str, Any]:
     """Run one demonstration; the samples if the expert succeeded, else the failure reason."""
     demo = record_demo(job)
     result, case = demo.result, InsertionCase.from_dict(job.case)
     base = {"index": job.index, "case_id": case.id, "success": result.success, "failure": result.failure,
             "stage1_steps": result.stage1_steps, "stage2_steps": result.stage2_steps}
+    full = is_full_task(demo.parts["stage2"])
+    study = "diameters" in case.extras
+    if study or full:  # the default attempt record stays as it always was
+        base["diameter_mm"] = case.diameter_mm
+    if full:
+        base["full_task"] = True
     if demo.samples is None:
         return {**base, "success": False, "failure": demo.failure} if result.success else base
     samples = demo.samples
@@ -183,9 +253,19 @@ def collect_job(job: CollectJob) -> dict[str, Any]:
     source = samples.pop("source")
     contact = int(sum(plant.contact_n[i] > 0 for i in source))
     off = int(sum(off_nominal(task, g, plant.contact_n[i]) for g, i in zip(samples["g"], source, strict=True)))
-    samples["info"] = {"material": case.material, "grasp": case.grasp, "hole_cell": case.extras.get("hole_cell"),
-                       "initial": list(case.initial), "handoff_g": result.handoff_true_g,
-                       "contact_samples": contact, "off_nominal_samples": off}
+    info = {"material": case.material, "grasp": case.grasp, "hole_cell": case.extras.get("hole_cell"),
+            "initial": list(case.initial), "handoff_g": result.handoff_true_g,
+            "contact_samples": contact, "off_nominal_samples": off}
+    if study or full:  # keys only these sets have: a default trajectory's record (and hash) is unchanged
+        info["diameter_mm"] = case.diameter_mm
+    if full:
+        policy = demo.parts["stage2"]
+        approach = [int(st) for g, st in zip(samples["g"], samples["step"], strict=True)
+                    if getattr(policy, "mode", lambda _: None)(g) == "approach"]
+        del info["handoff_g"]
+        info.update(full_task=True, controls=result.stage2_steps, approach_samples=len(approach),
+                    approach_steps=approach, final_g=result.final_g)
+    samples["info"] = info
     return {**base, "samples": samples}
 
 
