@@ -78,9 +78,11 @@ ROWS: tuple[Row, ...] = (
 
 # Rows of the paper's table this project cannot run yet, with the reason (reported, never filled in).
 MISSING: dict[str, str] = {
-    "one-stage diffusion (paper 1.1 %)": "needs the full-task demonstrations (privileged expert from the initial "
-                                         "pose all the way in), which are not collected yet",
-    "one-stage Transformer BC (paper 0.0 %)": "needs the same full-task demonstrations and its plugin",
+    "one-stage diffusion (paper 1.1 %)": "needs a policy trained on the full-task demonstrations "
+                                         "(`collect --full-task`) and a one-stage evaluation from the initial "
+                                         "poses, neither run yet",
+    "one-stage Transformer BC (paper 0.0 %)": "needs the same full-task demonstrations and a Transformer BC "
+                                              "policy plugin, not built yet",
 }
 
 
