@@ -154,6 +154,7 @@ def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant |
                       degrade=row.degrade)
     report = paired_report(rows, [v.name for v in variants])
     report["by_material"] = per_material(rows, [v.name for v in variants])
+    report["executed_predictions"] = executed_predictions(rows, [v.name for v in variants])
     report["wall_s_this_run"] = round(time.perf_counter() - t0, 1)
     report["row"] = {"name": row.name, "title": row.title, "cases": row.cases, "n": n, "overrides": row.overrides,
                      "degrade": row.degrade, "paper": row.paper, "target": row.target, "note": row.note,
@@ -161,6 +162,26 @@ def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant |
     (folder / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     (folder / "report.md").write_text(f"# {row.title}\n\n" + paired_markdown(report))
     return report
+
+
+def executed_predictions(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict[str, Any]]:
+    """Per controller with a world model: its prediction error on the chunks it executed (policy states),
+    radial (mm) and tilt (°) MAE and RMSE after the executed actions, over every decision of every case."""
+    import numpy as np
+
+    out: dict[str, dict[str, Any]] = {}
+    for v in names:
+        radial, tilt = [], []
+        for r in rows:
+            pe = r.get("variants", {}).get(v, {}).get("prediction_errors") or {}
+            radial += pe.get("radial_mm", [])
+            tilt += pe.get("tilt_deg", [])
+        if radial:
+            a, b = np.asarray(radial), np.asarray(tilt)
+            out[v] = {"decisions": len(a), "radial_mae": float(a.mean()),
+                      "radial_rmse": float(np.sqrt((a ** 2).mean())), "tilt_mae": float(b.mean()),
+                      "tilt_rmse": float(np.sqrt((b ** 2).mean()))}
+    return out
 
 
 def per_material(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict[str, list[int]]]:
@@ -243,7 +264,14 @@ def reproduce_markdown(doc: dict[str, Any]) -> str:
         for mat, per in sorted(rep.get("by_material", {}).items()):
             lines.append(f"| {mat} | " + " | ".join(f"{per[v][0]}/{per[v][1]}" for v in names) + " |")
         lines.append("")
-    lines += ["## Failure reasons", "", "| row | controller | reasons |", "| --- | --- | --- |"]
+    lines += ["## World-model error on the executed chunks (policy states, after the executed actions)", "",
+              "| row | controller | decisions | radial MAE (mm) | radial RMSE | tilt MAE (°) | tilt RMSE |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, rep in doc["rows"].items():
+        for v, e in rep.get("executed_predictions", {}).items():
+            lines.append(f"| {name} | {v} | {e['decisions']} | {e['radial_mae']:.3f} | {e['radial_rmse']:.3f} | "
+                         f"{e['tilt_mae']:.3f} | {e['tilt_rmse']:.3f} |")
+    lines += ["", "## Failure reasons", "", "| row | controller | reasons |", "| --- | --- | --- |"]
     for name, rep in doc["rows"].items():
         for v, s in rep["variants"].items():
             reasons = ", ".join(f"{k}: {c}" for k, c in sorted(s["failures"].items())) or "–"
