@@ -2,9 +2,11 @@
 
 Shapes: frames ``uint8 [B, T, V, H, W]`` (labels 0..n_labels-1; T = 2 times oldest first, V = side, wrist),
 actions ``[B, horizon, 6]`` in physical units; the network works on actions encoded to [-1, 1] by the
-Stage 2 bounds. The decision hot path (:meth:`DiffusionModel.sample`) computes the condition once,
-precomputes every FiLM scale and bias for all DDIM steps in one batched call, and runs the U-Net on all
-proposals at once with the per-step DDIM update done in place.
+Stage 2 bounds. The decision hot path (:meth:`DiffusionModel.sample`) computes the condition once and
+the FiLM scales and biases of every block for all DDIM steps in one gemm, then runs each step's U-Net on
+all proposals at once through :class:`ChannelsLastUnet` (the same weights repacked for channels-last
+im2col gemms, TorchScript-traced), with the DDIM update in place. The modules' own forward stays the
+training path and the reference (``sample(..., reference=True)``).
 """
 
 from __future__ import annotations
@@ -56,6 +58,16 @@ class NoiseSchedule:
         self.c_prev_eps = (1.0 - a_prev).sqrt().float()
         self.sqrt_a = self.alphas_cumprod.sqrt().float()
         self.sqrt_1ma = (1.0 - self.alphas_cumprod).sqrt().float()
+        self._ddim_coefficients: list[tuple[float, float, float, float]] | None = None
+
+    @property
+    def ddim_coefficients(self) -> list[tuple[float, float, float, float]]:
+        """Per inference step ``(c_x0_x, c_x0_eps, c_prev_x0, c_prev_eps)`` as Python floats, read from the
+        tensors once (so the DDIM loop indexes no tensors)."""
+        if self._ddim_coefficients is None:
+            self._ddim_coefficients = list(zip(self.c_x0_x.tolist(), self.c_x0_eps.tolist(),
+                                               self.c_prev_x0.tolist(), self.c_prev_eps.tolist(), strict=True))
+        return self._ddim_coefficients
 
     def add_noise(self, x0: Tensor, noise: Tensor, t: Tensor) -> Tensor:
         """``x_t = sqrt(a_t) x0 + sqrt(1 - a_t) noise`` for integer timesteps ``t [B]``."""
@@ -67,14 +79,14 @@ class NoiseSchedule:
         """Run the reverse process from noise ``x`` (overwritten in place); ``eps_fn(x, i)`` is the noise
         prediction at the ``i``-th inference step (timestep ``self.timesteps[i]``). Returns x0."""
         x0 = torch.empty_like(x)
-        for i in range(self.num_inference_steps):
+        for i, (c_x0_x, c_x0_eps, c_prev_x0, c_prev_eps) in enumerate(self.ddim_coefficients):
             eps = eps_fn(x, i)
-            torch.mul(x, float(self.c_x0_x[i]), out=x0)
-            x0.add_(eps, alpha=float(self.c_x0_eps[i]))
+            torch.mul(x, c_x0_x, out=x0)
+            x0.add_(eps, alpha=c_x0_eps)
             if self.clip_sample:
                 x0.clamp_(-1.0, 1.0)
-            torch.mul(x0, float(self.c_prev_x0[i]), out=x)
-            x.add_(eps, alpha=float(self.c_prev_eps[i]))
+            torch.mul(x0, c_prev_x0, out=x)
+            x.add_(eps, alpha=c_prev_eps)
         return x0 if self.num_inference_steps else x
 
 
@@ -283,6 +295,180 @@ class ConditionalUnet1D(nn.Module):
         return self.final(h).transpose(1, 2)
 
 
+# --------------------------------------------------------------------------- decision-time U-Net (channels-last)
+
+
+def _mish(y: Tensor) -> Tensor:
+    """Mish ``y * tanh(softplus(y))`` as exp, log1p and tanh, each its own (MKL-vectorised) kernel: the same
+    formula as ``F.mish`` and the same numbers to float rounding, but 2-3x faster on CPU than the fused
+    ``aten::mish`` kernel. Returns a new tensor."""
+    e = torch.exp(y)
+    e.log1p_()
+    e.tanh_()
+    return e.mul_(y)
+
+
+class _PackedConv:
+    """A ``Conv1d`` as one gemm of channels-last im2col columns ``[B*L_out, K*C_in]`` (tap-major) with the
+    weight repacked to ``[K*C_in, C_out]``."""
+
+    def __init__(self, conv: nn.Conv1d) -> None:
+        if conv.dilation != (1,) or conv.groups != 1 or conv.padding_mode != "zeros" or conv.bias is None:
+            raise ValueError("only plain zero-padded Conv1d layers with a bias can be packed")
+        w = conv.weight.detach()
+        self.k, self.p, self.s = conv.kernel_size[0], int(conv.padding[0]), conv.stride[0]
+        self.c_in, self.c_out = w.shape[1], w.shape[0]
+        self.w = w.permute(2, 1, 0).reshape(self.k * self.c_in, self.c_out).contiguous()
+        self.b = conv.bias.detach().clone()
+
+    def out_length(self, n: int) -> int:
+        """Output length for input length ``n``."""
+        return (n + 2 * self.p - self.k) // self.s + 1
+
+    def columns(self, h: Tensor, b: int, n: int) -> Tensor:
+        """im2col of ``h [b, n, C_in]`` (contiguous): ``[b*L_out, K*C_in]``, tap ``j`` in columns
+        ``j*C_in:(j+1)*C_in``."""
+        c, k, p, s = self.c_in, self.k, self.p, self.s
+        out = self.out_length(n)
+        if k == 1 and s == 1 and p == 0:
+            return h.reshape(b * n, c)
+        xp = F.pad(h, (0, 0, p, p))
+        return xp.as_strided((b, out, k * c), ((n + 2 * p) * c, s * c, 1)).reshape(b * out, k * c)
+
+    def __call__(self, h: Tensor, b: int, n: int) -> tuple[Tensor, Tensor]:
+        """``(y [b*L_out, C_out], columns)``."""
+        cols = self.columns(h, b, n)
+        return torch.addmm(self.b, cols, self.w), cols
+
+
+class _PackedBlock:
+    """:class:`Conv1dBlock` (conv -> GroupNorm -> Mish) on channels-last ``[b, n, C]`` activations; the
+    GroupNorm runs on a channels-last 4-D view, so no transpose is ever copied."""
+
+    def __init__(self, block: Conv1dBlock) -> None:
+        conv, gn, _ = block
+        self.conv = _PackedConv(conv)
+        if self.conv.s != 1 or 2 * self.conv.p != self.conv.k - 1:
+            raise ValueError("a conv block must keep the length (stride 1, padding kernel // 2)")
+        self.groups, self.eps = gn.num_groups, gn.eps
+        self.gamma, self.beta = gn.weight.detach().clone(), gn.bias.detach().clone()
+
+    def __call__(self, h: Tensor, b: int, n: int) -> tuple[Tensor, Tensor]:
+        """``(mish(gn(conv(h))) [b, n, C_out], the conv's im2col columns)``."""
+        y, cols = self.conv(h, b, n)
+        c = self.conv.c_out
+        y = F.group_norm(y.as_strided((b, c, n, 1), (n * c, 1, c, c)), self.groups, self.gamma, self.beta, self.eps)
+        return _mish(y.permute(0, 2, 3, 1).reshape(b, n, c)), cols
+
+
+class _PackedResBlock:
+    """:class:`FiLMResBlock`; its FiLM scale and bias are columns ``offset + [0, C)`` and
+    ``offset + [C, 2C)`` of the step's FiLM row, and a 1x1 residual conv reads the centre tap's columns of
+    the first conv's im2col (no second copy of the input)."""
+
+    def __init__(self, block: FiLMResBlock, offset: int) -> None:
+        self.block1, self.block2 = _PackedBlock(block.block1), _PackedBlock(block.block2)
+        self.c, self.offset = block.c_out, offset
+        self.residual = None if isinstance(block.residual, nn.Identity) else _PackedConv(block.residual)
+        if self.residual is not None and (self.residual.k, self.residual.s, self.residual.p) != (1, 1, 0):
+            raise ValueError("the residual of a FiLM block must be a 1x1 conv")
+        conv = self.block1.conv
+        self.centre = slice(conv.p * conv.c_in, (conv.p + 1) * conv.c_in)
+
+    def __call__(self, h: Tensor, film: Tensor, b: int, n: int) -> Tensor:
+        """``h [b, n, C_in]``, ``film [1, 1, total]`` -> ``[b, n, C_out]``."""
+        y, cols = self.block1(h, b, n)
+        c, o = self.c, self.offset
+        y = torch.addcmul(film[..., o + c: o + 2 * c], film[..., o: o + c], y)
+        y, _ = self.block2(y, b, n)
+        if self.residual is None:
+            return y.add_(h)
+        r = torch.addmm(self.residual.b, cols[:, self.centre], self.residual.w)
+        return y.add_(r.view(b, n, c))
+
+
+class _PackedUpsample:
+    """``ConvTranspose1d(C, C', 4, stride=2, padding=1)`` as one gemm of k=3 im2col columns
+    ``[x[m-1], x[m], x[m+1]]``: output ``2m`` takes taps 3 and 1, output ``2m+1`` taps 2 and 0, so the
+    ``[b*n, 2C']`` product is the ``[b, 2n, C']`` output as it lies in memory."""
+
+    def __init__(self, up: nn.ConvTranspose1d) -> None:
+        if (up.kernel_size, up.stride, up.padding, up.output_padding, up.dilation, up.groups) != (
+                (4,), (2,), (1,), (0,), (1,), 1) or up.bias is None:
+            raise ValueError("only ConvTranspose1d(kernel 4, stride 2, padding 1) with a bias can be packed")
+        w = up.weight.detach()  # [C_in, C_out, 4]
+        zero = torch.zeros_like(w[:, :, 0])
+        even = torch.cat([w[:, :, 3], w[:, :, 1], zero], 0)
+        odd = torch.cat([zero, w[:, :, 2], w[:, :, 0]], 0)
+        self.w = torch.cat([even, odd], 1).contiguous()
+        self.b = up.bias.detach().repeat(2)
+        self.c_in, self.c_out = w.shape[0], w.shape[1]
+
+    def __call__(self, h: Tensor, b: int, n: int) -> Tensor:
+        """``h [b, n, C_in]`` -> ``[b, 2n, C_out]``."""
+        c = self.c_in
+        cols = F.pad(h, (0, 0, 1, 1)).as_strided((b, n, 3 * c), ((n + 2) * c, c, 1)).reshape(b * n, 3 * c)
+        return torch.addmm(self.b, cols, self.w).view(b, 2 * n, self.c_out)
+
+
+class ChannelsLastUnet(nn.Module):
+    """The decision-time forward of a :class:`ConditionalUnet1D` for a fixed batch (proposal count).
+
+    Same weights and the same arithmetic as the module's forward, reorganised for tiny CPU tensors:
+    activations stay channels-last ``[B, L, C]`` (the layout of the action chunk itself, so the input and
+    output need no transpose), every convolution is one ``addmm`` over tap-major im2col columns, the
+    transposed convolution is one ``addmm`` too, GroupNorm runs on a channels-last view, Mish runs as
+    three vectorised unary kernels, and all FiLM scales and biases of a DDIM step are one row of a table
+    computed once per decision (:meth:`films`). The weights are copied at construction: rebuild after the
+    module's parameters change (:class:`DiffusionModel` does, keyed on the parameters' versions).
+    Batch and horizon are fixed so that every shape is a Python constant (the forward traces to a graph
+    without shape arithmetic).
+    """
+
+    def __init__(self, unet: ConditionalUnet1D, batch: int, horizon: int) -> None:
+        super().__init__()
+        self.batch, self.horizon = int(batch), int(horizon)
+        linears = [blk.film[1] for blk in unet.blocks]
+        self.film_w = torch.cat([lin.weight.detach() for lin in linears], 0)
+        self.film_b = torch.cat([lin.bias.detach() for lin in linears], 0)
+        offsets = [sum(lin.out_features for lin in linears[:i]) for i in range(len(linears))]
+        blocks = iter([_PackedResBlock(blk, off) for blk, off in zip(unet.blocks, offsets, strict=True)])
+        self.down = [(next(blocks), next(blocks), None if isinstance(dn, nn.Identity) else _PackedConv(dn))
+                     for _, _, dn in unet.down]
+        self.mid = [next(blocks) for _ in unet.mid]
+        self.up = [(next(blocks), next(blocks), _PackedUpsample(up)) for _, _, up in unet.up]
+        self.final, self.out = _PackedBlock(unet.final[0]), _PackedConv(unet.final[1])
+        self.step_encoder = unet.step_encoder
+
+    def films(self, timesteps: Tensor, cond: Tensor) -> Tensor:
+        """The FiLM table ``[N, 1, 1, total]`` for timesteps ``[N]`` and conditions ``[N, cond_dim]``: one
+        ``[1, 1, total]`` row per DDIM step, every block's scale and bias side by side."""
+        c = torch.cat([self.step_encoder(timesteps), cond], dim=-1)
+        return F.linear(F.mish(c), self.film_w, self.film_b)[:, None, None]
+
+    def forward(self, x: Tensor, film: Tensor) -> Tensor:
+        """Noise prediction ``[B, horizon, action_dim]`` for ``x [B, horizon, action_dim]`` and one FiLM row
+        ``[1, 1, total]`` of :meth:`films`."""
+        b, n = self.batch, self.horizon
+        h, skips = x, []
+        for r1, r2, down in self.down:
+            h = r2(r1(h, film, b, n), film, b, n)
+            skips.append(h)
+            if down is not None:
+                y, _ = down(h, b, n)
+                n = down.out_length(n)
+                h = y.view(b, n, down.c_out)
+        for r in self.mid:
+            h = r(h, film, b, n)
+        for r1, r2, up in self.up:
+            h = torch.cat([h, skips.pop()], dim=-1)
+            h = up(r2(r1(h, film, b, n), film, b, n), b, n)
+            n *= 2
+        h, _ = self.final(h, b, n)
+        y, _ = self.out(h, b, n)
+        return y.view(b, n, self.out.c_out)
+
+
 # --------------------------------------------------------------------------- the policy network
 
 
@@ -305,7 +491,7 @@ class DiffusionModel(nn.Module):
         self.register_buffer("action_low", low, persistent=False)
         self.register_buffer("action_high", high, persistent=False)
         self._step_t = self.schedule.timesteps.clone()
-        self._traced: dict[tuple, Callable] = {}
+        self._plans: dict[tuple, tuple] = {}
 
     # ---------------------------------------------------------------- normalisation
     def encode_actions(self, a: Tensor) -> Tensor:
@@ -348,50 +534,83 @@ class DiffusionModel(nn.Module):
         return {"frames": frames, "actions": actions}
 
     # ---------------------------------------------------------------- inference
-    def _unet_step(self, x: Tensor, films: list[Tensor], traced: bool) -> Callable[[Tensor, list[Tensor]], Tensor]:
-        """The U-Net call of one DDIM step; TorchScript-traced (no compiler needed, so it works on any
-        machine torch runs on) once per proposal shape, eager if tracing is off or fails."""
-        if not traced:
-            return self.unet
-        key = (tuple(x.shape), x.device.type, x.dtype)
-        if key not in self._traced:
-            unet = self.unet
+    def _weights_version(self) -> tuple[int, ...]:
+        """Changes whenever a U-Net parameter is replaced or updated in place (training, loading)."""
+        return tuple(v for p in self.unet.parameters() for v in (id(p), p._version))
 
-            class _Step(nn.Module):
-                def __init__(self) -> None:
-                    super().__init__()
-                    self.unet = unet
-
-                def forward(self, x: Tensor, *films: Tensor) -> Tensor:
-                    return self.unet(x, list(films))
-
+    def decision_unet(self, batch: int, traced: bool = True) -> tuple[ChannelsLastUnet, Callable] | None:
+        """The :class:`ChannelsLastUnet` for ``batch`` proposals and the callable that runs it: its
+        TorchScript trace (no compiler needed, so it works wherever torch runs; one graph without Python
+        or shape arithmetic per step) or, if ``traced`` is off or tracing fails, the plan itself. Cached
+        per batch, device and dtype; rebuilt when the weights change. ``None`` for a U-Net the plan cannot
+        express (then the modules' forward runs)."""
+        p = next(self.unet.parameters())
+        key = (int(batch), p.device.type, p.device.index, p.dtype, bool(traced))
+        version = self._weights_version()
+        hit = self._plans.get(key)
+        if hit is not None and hit[0] == version:
+            return hit[1]
+        with torch.inference_mode(False), torch.no_grad():
             try:
-                import warnings
+                plan = ChannelsLastUnet(self.unet, batch, self.config.horizon)
+            except ValueError:
+                self._plans[key] = (version, None)
+                return None
+            run: Callable[[Tensor, Tensor], Tensor] = plan
+            if traced:
+                x = torch.zeros(batch, self.config.horizon, self.config.action_dim, device=p.device, dtype=p.dtype)
+                film = torch.zeros(1, 1, plan.film_w.shape[0], device=p.device, dtype=p.dtype)
+                try:
+                    import warnings
 
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    fn = torch.jit.trace(_Step().eval(), (x, *films), check_trace=False)
-                self._traced[key] = lambda x, f: fn(x, *f)
-            except Exception:  # noqa: BLE001 - tracing is an optimisation; eager gives the same numbers
-                self._traced[key] = self.unet
-        return self._traced[key]
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        run = torch.jit.trace(plan, (x, film), check_trace=False)
+                except Exception:  # noqa: BLE001 - tracing is an optimisation; the plan gives the same numbers
+                    run = plan
+        self._plans[key] = (version, (plan, run))
+        return plan, run
 
     def train(self, mode: bool = True) -> DiffusionModel:
-        """Switch mode; traced inference graphs are dropped (they are rebuilt on the next decision)."""
-        self._traced = {}
+        """Switch mode; cached decision-time plans are dropped (they are rebuilt on the next decision)."""
+        self._plans = {}
         return super().train(mode)
 
-    @torch.no_grad()
-    def sample(self, frames: Tensor, noise: Tensor, traced: bool = True) -> Tensor:
+    def _apply(self, fn: Callable, *args, **kwargs) -> DiffusionModel:  # .to(), .cuda(), .half(), ...
+        self._plans = {}
+        return super()._apply(fn, *args, **kwargs)
+
+    def __getstate__(self) -> dict:
+        """Pickle / deepcopy without the cached plans (TorchScript traces do not pickle; a copy rebuilds
+        its own)."""
+        state = dict(self.__dict__)
+        state["_plans"] = {}
+        return state
+
+    @torch.inference_mode()
+    def sample(self, frames: Tensor, noise: Tensor, traced: bool = True, reference: bool = False) -> Tensor:
         """Physical chunks ``[K, horizon, action_dim]`` for one observation ``frames [T, V, H, W]`` from the
-        initial noise ``[K, horizon, action_dim]`` (consumed): condition once, FiLM for all DDIM steps in
-        one call, all K proposals in one U-Net call per step."""
+        initial noise ``[K, horizon, action_dim]`` (consumed).
+
+        The decision hot path: the condition once, the FiLM table of all DDIM steps in one gemm, then per
+        step one call of the cached :class:`ChannelsLastUnet` on all K proposals (its TorchScript trace
+        if ``traced``, else the same ops one by one: identical numbers) and the DDIM update in place.
+        ``reference=True`` (or a model in training mode): the modules' own forward instead, the
+        straightforward implementation; the two agree to float rounding."""
         cond = self.encoder(frames[None])
         steps = self._step_t.to(cond.device)
-        films = self.unet.films(steps, cond.expand(len(steps), -1))
-        per_step = [[f[i: i + 1] for f in films] for i in range(len(steps))]
-        step = self._unet_step(noise, per_step[0], traced and not self.training)
-        x0 = self.schedule.ddim(lambda x, i: step(x, per_step[i]), noise)
+        fast = None if reference or self.training else self.decision_unet(noise.shape[0], traced)
+        if fast is not None:
+            plan, run = fast
+            table = plan.films(steps, cond.expand(len(steps), -1))
+            # the trace runs as recorded: TorchScript's optimising executor would split each addmm into
+            # mm + add (other rounding), so traced and op-by-op results would differ
+            with torch.jit.optimized_execution(False):
+                x0 = self.schedule.ddim(lambda x, i: run(x, table[i]), noise)
+        else:
+            films = self.unet.films(steps, cond.expand(len(steps), -1))
+            per_step = [[f[i: i + 1] for f in films] for i in range(len(steps))]
+            x0 = self.schedule.ddim(lambda x, i: self.unet(x, per_step[i]), noise)
         return self.decode_actions(x0)
 
 
