@@ -41,6 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     d.add_argument("--repeats", type=positive_int, default=11, help="timed decisions per figure (median reported)")
     d.add_argument("--train-steps", type=nonneg_int, default=5, help="timed training steps per figure (0: skip)")
+    d.add_argument("--world-models", default="gru", help="comma-separated registered world models with a "
+                   "training hook to time inside the decision (8 chunks x 16 actions; empty: none)")
     d.add_argument("--json", action="store_true", help="print the same figures as JSON")
     d.set_defaults(func=run_decision)
 
@@ -116,9 +118,18 @@ def run_decision(args: argparse.Namespace) -> int:
             if args.train_steps:
                 row["train_samples_per_s"] = bench_training(cls, prof, th, args.train_steps)["samples_per_s"]
             rows.append(row)
+    from rodforesight.core.learning.benchmark import bench_world_model
+
+    wm_rows = []
+    for name in [w.strip() for w in args.world_models.split(",") if w.strip()]:
+        wcls = get_registry().load("world_models", name)
+        if not (hasattr(wcls, "build_trainable") and hasattr(wcls, "from_net")):
+            raise ValueError(f"world model {name!r} has no network to benchmark (build_trainable / from_net)")
+        for th in threads:
+            wm_rows.append({"world_model": name, **bench_world_model(wcls, "compact", th, args.repeats)})
     load = load_average()
     if args.json:
-        print(json.dumps({"load_average": load, "results": rows}, indent=1))
+        print(json.dumps({"load_average": load, "results": rows, "world_models": wm_rows}, indent=1))
         return 0
     print(f"one decision = encode 2 x 2 frames + {rows[0]['proposals']} proposals x {rows[0]['steps']} DDIM steps; "
           f"median of {args.repeats}; load average {load}")
@@ -127,4 +138,10 @@ def run_decision(args: argparse.Namespace) -> int:
         tr = f"{r['train_samples_per_s']:.1f}" if "train_samples_per_s" in r else "-"
         print(f"{r['profile']:<10}{r['parameters'] / 1e6:>12.2f}{r['threads']:>9}{r['decision_ms']:>13.1f}"
               f"{r['min_ms']:>9.1f}{tr:>17}")
+    if wm_rows:
+        print(f"\nworld model inside the decision: {wm_rows[0]['chunks']} chunks x {wm_rows[0]['horizon']} actions")
+        print(f"{'world model':<14}{'params (M)':>12}{'threads':>9}{'predict ms':>12}{'min ms':>9}")
+        for r in wm_rows:
+            print(f"{r['world_model']:<14}{r['parameters'] / 1e6:>12.2f}{r['threads']:>9}{r['predict_ms']:>12.2f}"
+                  f"{r['min_ms']:>9.2f}")
     return 0

@@ -46,6 +46,27 @@ def bench_decision(policy_cls: Any, profile: str, threads: int, repeats: int = 1
             "proposals": k, "steps": model.config.num_inference_steps}
 
 
+def bench_world_model(wm_cls: Any, profile: str, threads: int, repeats: int = 11, k: int = 8) -> dict[str, Any]:
+    """Median wall time (ms) of one world-model call inside a decision: ``k`` chunks x H actions predicted
+    from the 2 x 2 latest frames (encoder once, all chunks batched)."""
+    torch.set_num_threads(threads)
+    net = wm_cls.build_trainable(profile).eval()
+    model = wm_cls.from_net(net)
+    cfg = net.config
+    enc = cfg.encoder if isinstance(cfg.encoder, dict) else {}
+    hist = synthetic_history(int(enc.get("image_size", 64)), int(enc.get("history", 2)))
+    chunks = np.random.default_rng(0).uniform(-0.2, 0.2, (k, cfg.horizon, cfg.action_dim))
+    for _ in range(2):
+        model.predict(hist, chunks)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        model.predict(hist, chunks)
+        times.append(time.perf_counter() - t0)
+    return {"profile": profile, "threads": threads, "predict_ms": 1000 * median(times), "min_ms": 1000 * min(times),
+            "parameters": sum(p.numel() for p in net.parameters()), "chunks": k, "horizon": cfg.horizon}
+
+
 def bench_training(policy_cls: Any, profile: str, threads: int, steps: int = 5, batch: int | None = None) -> dict:
     """Training throughput (samples/s, median over ``steps`` AdamW steps after one warm-up step)."""
     torch.set_num_threads(threads)
