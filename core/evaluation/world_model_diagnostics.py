@@ -360,7 +360,13 @@ def prediction_errors(pred: np.ndarray, panels: BranchPanels, execute: int) -> d
     mat = np.broadcast_to(panels.material[:, None], ok.shape)
     phase = np.broadcast_to(panels.phase[:, None], ok.shape)
     r0, t0 = component_errors(pred[:, :, 0], panels.true_g[:, :, 0])
+    # the action-conditioned part alone: predicted change against true change (source offsets cancel);
+    # this is what the selection among candidates of one panel depends on
+    rc, tc = component_errors(pred[:, :, execute] - pred[:, :, :1].squeeze(2),
+                              panels.future_g[:, :, execute - 1] - panels.true_g[:, :, 0])
     return {
+        "change": {"overall": error_stats(rc, tc, ok), "contact": error_stats(rc, tc, ok & contact),
+                   "free": error_stats(rc, tc, ok & ~contact)},
         "overall": error_stats(radial, tilt, ok),
         "by_material": {m: error_stats(radial, tilt, ok & (mat == m)) for m in sorted(set(panels.material))},
         "by_contact": {"contact": error_stats(radial, tilt, ok & contact),
@@ -560,6 +566,17 @@ def diagnostics_markdown(report: dict[str, Any]) -> str:
         s = r["overall"]
         lines.append(f"| {name} | {s['n']} | {_f(s['radial_mae'])} | {_f(s['radial_rmse'])} | {_f(s['tilt_mae'])} | "
                      f"{_f(s['tilt_rmse'])} |")
+    lines += ["", f"### Change after {e} actions (predicted minus predicted source against true minus true source)",
+              "", "What the choice among one panel's candidates depends on: a common offset of the source estimate "
+              "cancels.", "",
+              "| model | states | n | radial MAE (mm) | radial RMSE (mm) | tilt MAE (°) | tilt RMSE (°) |",
+              "|---|---|---:|---:|---:|---:|---:|"]
+    for name, r in pred.items():
+        for where in ("overall", "contact", "free"):
+            c = r.get("change", {}).get(where)
+            if c:
+                lines.append(f"| {name} | {where} | {c['n']} | {_f(c['radial_mae'])} | {_f(c['radial_rmse'])} | "
+                             f"{_f(c['tilt_mae'])} | {_f(c['tilt_rmse'])} |")
     for key, what, title in (("by_material", "material", "Per material"),
                              ("by_contact", "contact", "Contact vs free (contact force in the first actions)"),
                              ("by_phase", "phase", "Per phase"),

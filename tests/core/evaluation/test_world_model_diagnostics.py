@@ -230,3 +230,16 @@ def test_model_specs_parse_like_paired_variants():
     assert m.label == "rigid-lever:lever_mm=70" and m.component["options"] == {"lever_mm": 70}
     with pytest.raises(ValueError, match="key=value"):
         parse_model_spec("gru:checkpoint")
+
+
+def test_the_change_error_ignores_a_common_source_offset():
+    import numpy as np
+
+    from rodforesight.core.evaluation.world_model_diagnostics import component_errors
+
+    true = np.zeros((1, 2, 5, 5))
+    true[..., 1:, 0] = np.arange(1, 5)  # x grows by 1 mm per action
+    pred = true + np.array([0.3, 0.0, 0.0, 0.0, 0.0])  # right change, 0.3 mm source offset
+    r, _ = component_errors(pred[:, :, 4], true[:, :, 4])
+    rc, _ = component_errors(pred[:, :, 4] - pred[:, :, 0], true[:, :, 4] - true[:, :, 0])
+    assert np.allclose(r, 0.3) and np.allclose(rc, 0.0)
