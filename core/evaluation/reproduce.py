@@ -27,8 +27,9 @@ from rodforesight.core.evaluation.paired import Stage2Variant, paired_markdown, 
 from rodforesight.core.registry import get_registry
 
 # The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
-# and the disagreement selector, and with the Transformer world-model plugin when it is installed.
-LEARNED = ("no-wm", "gru", "gru-ensemble", "transformer")
+# and the disagreement selector, with the Transformer world-model plugin when it is installed, and with
+# the rigid-lever kinematics (a reference world model on the perception estimate) selecting instead.
+LEARNED = ("no-wm", "gru", "gru-ensemble", "transformer", "rigid-lever")
 REFERENCES = ("straight", "expert")
 
 
@@ -102,6 +103,7 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict
         "no-wm": Stage2Variant("no-wm", policy),
         "gru": Stage2Variant("gru", policy, gru),
     }
+    out["rigid-lever"] = Stage2Variant("rigid-lever", policy, {"type": "rigid-lever", "options": {}})
     members = weights.get("gru_replicas")
     ens = {"type": "gru-ensemble", "options": {"threads": threads, **({"checkpoints": list(members)} if members
                                                                         else {})}}
