@@ -68,9 +68,11 @@ def plot_errors(results: Sequence[EpisodeResult], path: Path) -> None:
     plt.close(fig)
 
 
-def write_film(result: EpisodeResult, path: Path, colours: np.ndarray, fps: float = 4.0) -> Path | None:
+def write_film(result: EpisodeResult, path: Path, colours: np.ndarray, fps: float = 4.0,
+               radial_tol_mm: float = 0.5) -> Path | None:
     """An animated GIF of Stage 2: per decision the side and wrist labels the controller saw, and the tip's
-    lateral path so far with the chosen chunk's predicted (dashed) against its actual path (solid)."""
+    lateral path so far with the chosen chunk's predicted (dashed) against its actual path (solid); the
+    dotted circle is the Stage 2 radial success tolerance."""
     film = result.snapshots.get("film") or []
     if not film or not result.decisions:
         return None
@@ -101,7 +103,7 @@ def write_film(result: EpisodeResult, path: Path, colours: np.ndarray, fps: floa
         if d.get("actual_path"):
             act = np.array([done[-1], *np.array(d["actual_path"])[:, :2]])
             ax.plot(act[:, 0], act[:, 1], "b-o", ms=2, lw=1.2, label="actual")
-        ax.add_patch(plt.Circle((0, 0), 0.25, fill=False, color="k", ls=":"))
+        ax.add_patch(plt.Circle((0, 0), radial_tol_mm, fill=False, color="k", ls=":"))
         ax.set_xlim(-span, span)
         ax.set_ylim(-span, span)
         ax.set_aspect("equal")
@@ -132,7 +134,8 @@ def write_snapshots(result: EpisodeResult, out: Path, cfg: RunConfig) -> None:
         colours = [(0, 0, 0), (230, 120, 30), (40, 90, 220), (150, 150, 150), (60, 180, 75)]
     colours = np.asarray(colours)
     out.mkdir(parents=True, exist_ok=True)
-    write_film(result, out / f"{result.case_id}_stage2.gif", colours)
+    write_film(result, out / f"{result.case_id}_stage2.gif", colours,
+               radial_tol_mm=cfg.task.stage2.success_radial_mm)
     for moment, obs in result.snapshots.items():
         if obs is None or moment == "film":
             continue
