@@ -121,6 +121,24 @@ def check_options(path: Path, opts: dict[str, Any] | None) -> None:
         )
 
 
+def keep_recorded_executor(path: Path, meta: dict[str, Any]) -> None:
+    """Where the jobs run does not change the data (every executor gives identical results), so a store may
+    be resumed on another executor or worker count: the stored executor settings are kept in ``meta``."""
+    if not path.exists():
+        return
+    try:
+        old = DemoStore.open(path)
+    except Exception:  # an unreadable store is reported by open_or_create
+        return
+    try:
+        stored = dict(old.meta.get("config") or {})
+    finally:
+        old.close()
+    mine = meta["config"]
+    if {k: v for k, v in stored.items() if k != "executor"} == {k: v for k, v in mine.items() if k != "executor"}:
+        mine["executor"] = stored.get("executor", mine.get("executor"))
+
+
 def run(args) -> int:
     """Collect until the wanted number of successes; an interrupted run resumes where it stopped, after
     verifying the stored trajectories (see :mod:`rodforesight.core.data.resume`)."""
@@ -145,6 +163,7 @@ def run(args) -> int:
     if args.full_task:
         meta.update(kind="full-task expert demonstrations", full_task=True, one_stage=one_stage(cfg))
     store_opts = {"history": cfg.task.stage2.history, "horizon": cfg.task.stage2.horizon}
+    keep_recorded_executor(out / "demos.zarr", meta)
     store = DemoStore.open_or_create(out / "demos.zarr", meta, frame, match=("config", "collect"), **store_opts)
     wanted = args.trajectories
     limit = args.max_attempts or int(1.5 * wanted) + 5

@@ -105,3 +105,13 @@ def test_infrastructure_error_attempts_are_retried_on_resume(tmp_path, reference
     assert main(["collect", "--trajectories", N, "--out", str(out)]) == 0
     capsys.readouterr()
     assert _hash(out) == reference
+
+
+def test_a_store_resumes_on_another_executor_and_worker_count(tmp_path, reference_dir, reference, capsys):
+    out = tmp_path / "moved"
+    shutil.copytree(reference_dir, out)
+    argv = ["collect", "--trajectories", N, "--out", str(out), "--executor", "process", "--workers", "1"]
+    assert main(argv) == 0  # the executor does not change the data: no refusal, nothing re-collected
+    assert _hash(out) == reference
+    assert main(["collect", "--trajectories", N, "--out", str(out), "--set", "task.stage2.budget=150"]) == 2
+    assert "cannot be resumed with these settings" in capsys.readouterr().err
