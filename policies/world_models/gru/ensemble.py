@@ -14,10 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from rodforesight.core.policy import Frame
-from rodforesight.policies.diffusion.policy import observation_frames
 
 from .world_model import SHIPPED, GRUWorldModel
 
@@ -56,34 +54,19 @@ class GRUEnsembleWorldModel:
         if len(paths) < 2:
             raise ValueError("the GRU ensemble needs at least 2 member checkpoints; none are shipped here: pass "
                              "checkpoints=[...] (the replica-N/best.safetensors of `rodforesight train world-model`)")
-        if threads:
-            torch.set_num_threads(int(threads))
-        self.device = torch.device(device)
-        loaded = [GRUWorldModel.load(Path(p), device) for p in paths]
-        self.nets = [net for net, _ in loaded]
-        self.manifests = [m for _, m in loaded]
-        archs = {str(sorted(n.config.architecture().items())) for n in self.nets}
+        self.members = [GRUWorldModel(checkpoint=str(Path(p)), device=device, threads=threads) for p in paths]
+        archs = {str(sorted(m.config.architecture().items())) for m in self.members}
         if len(archs) != 1:
             raise ValueError(f"ensemble members {list(paths)} have different architectures")
-        self.config = self.nets[0].config
+        self.config = self.members[0].config
         self.member_paths = paths
-        from rodforesight.policies.diffusion.configuration import DiffusionConfig
-
-        self.encoder_config = DiffusionConfig.from_dict(self.config.encoder)
 
     def reset(self, context: dict[str, Any]) -> None:
         """Nothing episode-specific."""
 
-    @torch.inference_mode()
     def predict_members(self, history: Sequence[Frame], chunks: np.ndarray) -> np.ndarray:
-        """Every member's geometry ``[M, k, H + 1, 5]``."""
-        chunks = np.asarray(chunks, dtype=np.float32)
-        if chunks.ndim != 3 or chunks.shape[1] != self.config.horizon or chunks.shape[2] != self.config.action_dim:
-            raise ValueError(f"chunks of shape {chunks.shape} do not fit the world model's "
-                             f"[k, {self.config.horizon}, {self.config.action_dim}]")
-        frames = torch.from_numpy(observation_frames(history, self.encoder_config)).to(self.device)[None]
-        c = torch.from_numpy(chunks).to(self.device)[None]
-        return np.stack([net(frames, c)[0].cpu().numpy() for net in self.nets]).astype(np.float64)
+        """Every member's geometry ``[M, k, H + 1, 5]`` (each member checks the chunks' shape)."""
+        return np.stack([m.predict(history, chunks) for m in self.members])
 
     def predict(self, history: Sequence[Frame], chunks: np.ndarray) -> np.ndarray:
         """The members' mean geometry ``[k, H + 1, 5]``."""
