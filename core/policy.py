@@ -38,6 +38,13 @@ def is_privileged(component: Any) -> bool:
     return getattr(component, "privileged", False) is True
 
 
+def is_full_task(policy: Any) -> bool:
+    """Whether a chunk policy drives the whole task from the initial pose as the only stage (declares
+    ``full_task = True``: the one-stage baselines and their demonstrator); it then runs under the one-stage
+    task (:data:`~rodforesight.core.task.ONE_STAGE_TASK`), with no Stage 1 and no hand-off."""
+    return getattr(policy, "full_task", False) is True
+
+
 def public_frame(frame: Frame) -> Frame:
     """The frame as a non-privileged component sees it: observation, validity, estimate, step; no ``info``."""
     return Frame(frame.observation, frame.valid, frame.estimate, {}, frame.step)

@@ -318,3 +318,25 @@ class TaskSpec:
     def material(name: str) -> Material:
         """Material by key (see :mod:`rodforesight.core.materials`)."""
         return get_material(name)
+
+
+
+#: The one-stage (direct) task: one policy from the case's initial pose all the way in, with the Stage 1
+#: translation magnitudes (axial motion into the hole only), the rotation bounds and a 260-control budget.
+#: The full-task demonstrations are collected under it and the one-stage baselines are evaluated under it;
+#: the success rule is the Stage 2 rule.
+ONE_STAGE_BUDGET = 260
+ONE_STAGE_BOUNDS = ActionBounds((-1.0, 0.0, -1.0, -1.0, -1.0, -1.0), (1.0, 1.0, 1.0, 1.0, 1.0, 1.0))
+#: the same as config assignments (``--set`` syntax), for configurations and plants
+ONE_STAGE_TASK: tuple[str, ...] = (
+    f"task.stage2.budget={ONE_STAGE_BUDGET}",
+    f"task.stage2.bounds.low={list(ONE_STAGE_BOUNDS.low)}",
+    f"task.stage2.bounds.high={list(ONE_STAGE_BOUNDS.high)}",
+)
+
+
+def one_stage(spec: Stage2Spec | None = None) -> Stage2Spec:
+    """``spec`` (default: the paper's Stage 2 spec) under the one-stage box and budget."""
+    from dataclasses import replace
+
+    return replace(spec or Stage2Spec(), budget=ONE_STAGE_BUDGET, bounds=ONE_STAGE_BOUNDS)

@@ -39,15 +39,11 @@ from rodforesight.core.data.resume import (
 )
 from rodforesight.core.data.store import DemoStore, DemoStoreError, drop_trajectories
 from rodforesight.core.rollout.executors import is_failure, make_executor
+from rodforesight.core.task import ONE_STAGE_TASK
 
 PAPER_SAMPLES = 6654
 #: the one-stage spec of a full-task collection (before the user's --set overrides)
-FULL_TASK_OVERRIDES = (
-    'stage2.type="full-task-expert"',
-    "task.stage2.budget=260",
-    "task.stage2.bounds.low=[-1.0, 0.0, -1.0, -1.0, -1.0, -1.0]",
-    "task.stage2.bounds.high=[1.0, 1.0, 1.0, 1.0, 1.0, 1.0]",
-)
+FULL_TASK_OVERRIDES = ('stage2.type="full-task-expert"', *ONE_STAGE_TASK)
 
 
 def diameter_list(text: str) -> list[float]:

@@ -19,7 +19,7 @@ from rodforesight.core.cli.arguments import (
     positive_int,
 )
 from rodforesight.core.config import write_run_manifest
-from rodforesight.core.evaluation.reproduce import LEARNED, REFERENCES, reproduce, row_names
+from rodforesight.core.evaluation.reproduce import CONTROLLERS, reproduce, row_names
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,10 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-weights", help="diffusion policy checkpoint (default: the shipped compact one)")
     p.add_argument("--gru-weights", help="GRU world-model checkpoint (default: the shipped compact one)")
     p.add_argument("--gru-replicas", nargs="+", metavar="CKPT", help="GRU replica checkpoints for the ensemble")
+    p.add_argument("--one-stage-weights", help="one-stage diffusion checkpoint (default: the shipped compact one)")
+    p.add_argument("--bc-weights", help="Transformer BC plugin checkpoint (default: its shipped one)")
     p.add_argument("--transformer-weights", help="Transformer world-model plugin checkpoint (default: its shipped)")
     p.add_argument("--only", action="append", default=[], choices=row_names(), metavar="ROW",
                    help=f"run only this row (repeatable): {', '.join(row_names())}")
-    p.add_argument("--variant", action="append", default=[], choices=(*REFERENCES, *LEARNED), metavar="NAME",
+    p.add_argument("--variant", action="append", default=[], choices=CONTROLLERS, metavar="NAME",
                    help="run only these controllers of each row (repeatable)")
     p.add_argument("--limit", type=positive_int, help="only the first N cases of each row (smoke runs)")
     p.add_argument("--out", required=True, help="report folder (re-running resumes)")
@@ -47,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     out = out_dir(args.out)
     weights = {k: v for k, v in {"policy": args.policy_weights, "gru": args.gru_weights,
-                                 "gru_replicas": args.gru_replicas, "transformer": args.transformer_weights}.items()
+                                 "gru_replicas": args.gru_replicas, "transformer": args.transformer_weights,
+                                 "one_stage": args.one_stage_weights, "bc": args.bc_weights}.items()
                if v}
     write_run_manifest(out, cfg, "reproduce " + " ".join(sys.argv[2:]), profile=args.profile, weights=weights,
                        only=args.only, limit=args.limit)

@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--limit-samples", type=int, help="use only the first N samples of each split")
     t.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     t.add_argument("--policy", default="diffusion", help="registered policy whose network to train")
+    t.add_argument("--runs", type=int, default=1,
+                   help="independent runs (seeds seed, seed+1, ...; the paper's validation selection over three "
+                        "runs): each in OUT/run-N/, the lowest validation loss copied to OUT/best.*")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field of the profile, e.g. --set lr=3e-4 (JSON values)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -62,47 +65,67 @@ def _overrides(pairs: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Build the policy's trainable through the registry and train it."""
-    from rodforesight.core.learning.trainer import train_on_store  # torch: only when training
+    """Build the policy's trainable through the registry and train it (``--runs`` N: N seeds, best kept)."""
     cls = get_registry().load("policies", args.policy)
     if not hasattr(cls, "build_trainable"):
         raise ValueError(f"policy {args.policy!r} has no training hook (build_trainable); nothing to train")
-    model = cls.build_trainable(args.profile, **_overrides(args.set))
-    summary = train_on_store(model, args.data, args.out, epochs=args.epochs, resume=args.resume, device=args.device,
-                             limit_samples=args.limit_samples, threads=args.threads, progress=not args.no_progress)
-    print(json.dumps(summary, indent=1))
+    overrides = _overrides(args.set)
+    if args.runs < 1:
+        raise ValueError(f"--runs={args.runs} must be >= 1")
+    if args.runs == 1:
+        from rodforesight.core.learning.trainer import train_on_store  # torch: only when training
+
+        model = cls.build_trainable(args.profile, **overrides)
+        summary = train_on_store(model, args.data, args.out, epochs=args.epochs, resume=args.resume,
+                                 device=args.device, limit_samples=args.limit_samples, threads=args.threads,
+                                 progress=not args.no_progress)
+        print(json.dumps(summary, indent=1))
+        return 0
+    doc = _train_runs(lambda **kw: cls.build_trainable(args.profile, **{**overrides, **kw}), args.data, args,
+                      args.runs, "run")
+    print(json.dumps(doc, indent=1, default=str))
     return 0
 
 
-def run_world_model(args: argparse.Namespace) -> int:
-    """Train the replicas (independent initialisation and data order) and keep the lowest validation loss."""
+def _train_runs(build, data: str, args: argparse.Namespace, runs: int, prefix: str) -> dict:
+    """Train ``runs`` independent runs (seeds ``seed``, ``seed + 1``, ...: initialisation and data order) in
+    ``OUT/<prefix>-N/``, each resumable, and copy the lowest validation loss to ``OUT/best.*``."""
     import shutil
     from pathlib import Path
 
     from rodforesight.core.learning.trainer import train_on_store
 
+    probe = build()
+    out = Path(args.out)
+    results = []
+    for r in range(runs):
+        seed = int(probe.config.seed) + r
+        model = probe if r == 0 else build(seed=seed)
+        summary = train_on_store(model, data, out / f"{prefix}-{r}", epochs=args.epochs, resume=args.resume,
+                                 device=args.device, limit_samples=args.limit_samples, threads=args.threads,
+                                 progress=not args.no_progress)
+        results.append({prefix: r, "seed": seed, **summary})
+    best = min(results, key=lambda s: (s.get("best") or {}).get("score", float("inf")))
+    for suffix in (".safetensors", ".json"):
+        shutil.copyfile(out / f"{prefix}-{best[prefix]}" / f"best{suffix}", out / f"best{suffix}")
+    doc = {f"{prefix}s": results, f"best_{prefix}": best[prefix]}
+    (out / f"{prefix}s.json").write_text(json.dumps(doc, indent=1, default=str) + "\n")
+    return doc
+
+
+def run_world_model(args: argparse.Namespace) -> int:
+    """Train the replicas (independent initialisation and data order) and keep the lowest validation loss."""
     cls = get_registry().load("world_models", args.world_model)
     if not hasattr(cls, "build_trainable"):
         raise ValueError(f"world model {args.world_model!r} has no training hook (build_trainable)")
     overrides = _overrides(args.set)
-    probe = cls.build_trainable(args.profile, policy_checkpoint=args.policy, **overrides)
-    replicas = args.replicas or int(getattr(probe.config, "replicas", 1))
-    if replicas < 1:
-        raise ValueError(f"--replicas={replicas} must be >= 1")
-    out = Path(args.out)
-    results = []
-    for r in range(replicas):
-        seed = int(probe.config.seed) + r
-        model = probe if r == 0 and seed == probe.config.seed else cls.build_trainable(
-            args.profile, policy_checkpoint=args.policy, **{**overrides, "seed": seed})
-        summary = train_on_store(model, args.branches, out / f"replica-{r}", epochs=args.epochs, resume=args.resume,
-                                 device=args.device, limit_samples=args.limit_samples, threads=args.threads,
-                                 progress=not args.no_progress)
-        results.append({"replica": r, "seed": seed, **summary})
-    best = min(results, key=lambda s: (s.get("best") or {}).get("score", float("inf")))
-    for suffix in (".safetensors", ".json"):
-        shutil.copyfile(out / f"replica-{best['replica']}" / f"best{suffix}", out / f"best{suffix}")
-    doc = {"replicas": results, "best_replica": best["replica"]}
-    (out / "replicas.json").write_text(json.dumps(doc, indent=1, default=str) + "\n")
+
+    def build(**kw):
+        return cls.build_trainable(args.profile, policy_checkpoint=args.policy, **{**overrides, **kw})
+
+    probe_replicas = args.replicas or int(getattr(build().config, "replicas", 1))
+    if probe_replicas < 1:
+        raise ValueError(f"--replicas={probe_replicas} must be >= 1")
+    doc = _train_runs(build, args.branches, args, probe_replicas, "replica")
     print(json.dumps(doc, indent=1, default=str))
     return 0

@@ -33,7 +33,6 @@ outside the hole), and the record lists which samples the expert made in its ``a
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -44,9 +43,9 @@ from rodforesight.core.cases import CaseSetSpec, InsertionCase, draw_initial
 from rodforesight.core.config import RunConfig, build
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.materials import TRAINING_MATERIALS
-from rodforesight.core.policy import Frame, policy_frames
+from rodforesight.core.policy import Frame, is_full_task, policy_frames
 from rodforesight.core.rollout.components import components
-from rodforesight.core.rollout.runner import EpisodeResult, run_episode, run_stage2_from_handoff
+from rodforesight.core.rollout.runner import run_episode, run_full_task
 
 
 @dataclass(frozen=True)
@@ -208,30 +207,6 @@ def record_demo(job: CollectJob) -> Demonstration:
     cell = case.extras.get("hole_cell")
     samples.update(split="val" if cell in job.val_cells else "train", case_id=case.id, traj_index=job.index)
     return Demonstration(result, plant, c, samples, None)
-
-
-def is_full_task(policy: Any) -> bool:
-    """Whether a Stage 2 policy drives the whole task from the initial pose (declares ``full_task = True``)."""
-    return bool(getattr(policy, "full_task", False))
-
-
-def run_full_task(plant: RecordingPlant, case: InsertionCase, task: Any, policy: Any, seed: int,
-                  lever_mm: float) -> EpisodeResult:
-    """The one-stage episode: ``policy`` from the case's initial configuration all the way in.
-
-    No Stage 1 runs and nothing is handed off: the plant switches to its Stage 2 rules (the config's
-    ``task.stage2``: one-stage action box, control budget, success rule) on the initial state at once,
-    so the recording starts with the first control. ``stage1_success`` is set (there is no Stage 1 to
-    fail), so ``result.success`` means the rod went in."""
-    t0 = time.perf_counter()
-    result = EpisodeResult(case.id, case.material)
-    plant.reset(case, seed)
-    context = {"task": task, "lever_mm": lever_mm, "diameter_mm": case.diameter_mm, "case": case}
-    result.stage1_success = True
-    frame = run_stage2_from_handoff(plant, policy, None, task, context, seed, result)
-    result.final_g = [float(v) for v in frame.info["geometry"].g]
-    result.wall_s = time.perf_counter() - t0
-    return result
 
 
 def collect_job(job: CollectJob) -> dict[str, Any]:

@@ -4,6 +4,10 @@ Stage 1 runs once per case; its committed physical state (configuration, motion,
 histories) is kept and each Stage 2 variant starts from a copy of it with a fresh semantic history and
 the same sensing and diffusion seeds. Differences between variants are then differences of the Stage 2
 controllers alone, which is what a paired test (McNemar) needs. Every failure stays in the denominator.
+
+One-stage (direct) variants, whose policy declares ``full_task = True``, start from the case's initial
+pose instead, under the one-stage task (:data:`~rodforesight.core.task.ONE_STAGE_TASK`), with the same
+sensing and diffusion seeds; their success is the overall success, whatever Stage 1 did on that case.
 """
 
 from __future__ import annotations
@@ -19,14 +23,15 @@ from typing import Any
 import numpy as np
 
 from rodforesight.core.cases import InsertionCase
-from rodforesight.core.config import Component, RunConfig, build, parse_value
+from rodforesight.core.config import Component, RunConfig, apply_override, build, parse_value
 from rodforesight.core.evaluation.statistics import mcnemar
 from rodforesight.core.geometry import radial_error, tilt_error
-from rodforesight.core.policy import context_for
+from rodforesight.core.policy import context_for, is_full_task
 from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.components import components
 from rodforesight.core.rollout.executors import is_failure, make_executor
-from rodforesight.core.rollout.runner import EpisodeResult, run_stage1, run_stage2_from_handoff
+from rodforesight.core.rollout.runner import EpisodeResult, run_full_task, run_stage1, run_stage2_from_handoff
+from rodforesight.core.task import ONE_STAGE_TASK
 
 
 @dataclass(frozen=True)
@@ -57,6 +62,36 @@ class PairedJob:
     config: dict
     variants: tuple[Stage2Variant, ...]
     degrade: tuple[float, float] = (0.0, 0.0)  # hand-off moved to this radial offset (mm) and tilt (°)
+    stage1: bool = True  # False: only one-stage variants run, the stored row holds Stage 1
+
+
+def is_one_stage(variant: Stage2Variant, registry: Any = None) -> bool:
+    """Whether a variant is a one-stage (direct) controller: its registered policy class declares
+    ``full_task = True``. Such a variant takes no world model (there is no hand-off to predict from)."""
+    cls = (registry or get_registry()).load("policies", variant.stage2["type"])
+    one = is_full_task(cls)
+    if one and variant.world_model.get("type", "none") != "none":
+        raise ValueError(f"variant {variant.name!r}: the one-stage policy {variant.stage2['type']!r} runs without "
+                         f"a world model, got world_model {variant.world_model['type']!r}")
+    return one
+
+
+def one_stage_config(cfg: RunConfig) -> RunConfig:
+    """``cfg`` under the one-stage task (:data:`~rodforesight.core.task.ONE_STAGE_TASK`: the direct
+    baselines' action box and control budget), everything else unchanged."""
+    data = cfg.to_dict()
+    for assignment in ONE_STAGE_TASK:
+        apply_override(data, assignment)
+    return build(RunConfig, data)
+
+
+def overall_success(row: dict[str, Any], variant: str) -> bool:
+    """A case's overall success for a variant: a one-stage outcome counts alone; a staged one needs the
+    Stage 1 hand-off too (a Stage 1 miss fails every staged variant)."""
+    o = row.get("variants", {}).get(variant)
+    if o is None:
+        return False
+    return bool(o.get("success") and (o.get("one_stage") or row.get("stage1_success")))
 
 
 def degrade_handoff(plant: Any, frame: Any, radial_mm: float, tilt_deg: float, rng: np.random.Generator,
@@ -128,22 +163,34 @@ def _build(kind: str, comp: dict, registry: Any, slot: str) -> Any:
 
 
 def paired_job(job: PairedJob) -> dict[str, Any]:
-    """Executor entry point: Stage 1 once, then each variant's Stage 2 from the committed hand-off."""
+    """Executor entry point: Stage 1 once, then each staged variant's Stage 2 from the committed hand-off;
+    each one-stage variant from the case's initial pose (whatever Stage 1 did)."""
     cfg = build(RunConfig, job.config)  # first: it registers the config's own materials, which the case may name
     case = InsertionCase.from_dict(job.case)
+    registry = get_registry()
+    direct = [v for v in job.variants if is_one_stage(v, registry)]
+    staged = [v for v in job.variants if v not in direct]
     parts = components(cfg, case.diameter_mm)
     task, plant, servo = parts["task"], parts["plant"], parts["stage1"]
     seed = cfg.seed * 100003 + case.seed
     lever = task.rod.length_mm - task.grasp.centre(case.grasp, task.rod)
     context = {"task": task, "lever_mm": lever, "diameter_mm": case.diameter_mm, "case": case}
+    out: dict[str, Any] = {"case_id": case.id, "material": case.material, "variants": {}}
+    if direct:
+        one = components(one_stage_config(cfg), case.diameter_mm)
+        for variant in direct:
+            t1 = time.perf_counter()
+            policy = _build("policies", variant.stage2, registry, "stage2")
+            result = run_full_task(one["plant"], case, one["task"], policy, seed, lever)
+            out["variants"][variant.name] = {**_stage2_outcome(result, time.perf_counter() - t1), "one_stage": True}
+    if not job.stage1:
+        return out
     t0 = time.perf_counter()
     stage1 = EpisodeResult(case.id, case.material)
     frame = plant.reset(case, seed)
     servo.reset(context_for(servo, context))
     frame = run_stage1(plant, servo, task, frame, stage1)
-    out: dict[str, Any] = {
-        "case_id": case.id,
-        "material": case.material,
+    out.update({
         "stage1_success": bool(stage1.stage1_success),
         "stage1_steps": stage1.stage1_steps,
         "stage1_failure": stage1.failure,
@@ -151,16 +198,14 @@ def paired_job(job: PairedJob) -> dict[str, Any]:
         "handoff_radial_mm": stage1.handoff_radial_mm,
         "handoff_tilt_deg": stage1.handoff_tilt_deg,
         "stage1_wall_s": round(time.perf_counter() - t0, 3),
-        "variants": {},
-    }
-    if not stage1.stage1_success:
+    })
+    if not stage1.stage1_success or not staged:
         return out
     if any(job.degrade):
         frame = degrade_handoff(plant, frame, *job.degrade, np.random.default_rng([seed, 7]))
         out["degraded_true_g"] = [float(v) for v in frame.info["geometry"].g]
     handoff = plant.env.state.copy()
-    registry = get_registry()
-    for variant in job.variants:
+    for variant in staged:
         t1 = time.perf_counter()
         policy = _build("policies", variant.stage2, registry, "stage2")
         world_model = _build("world_models", variant.world_model, registry, "world_model")
@@ -175,17 +220,21 @@ def paired_job(job: PairedJob) -> dict[str, Any]:
 
 
 def success_table(rows: list[dict[str, Any]], variants: list[str]) -> dict[str, dict[str, Any]]:
-    """Per variant: Stage 2 successes over the hand-offs, overall over all cases, solver failure rate."""
+    """Per variant: Stage 2 successes over the hand-offs (a one-stage variant: over all cases, from the
+    initial poses), overall over all cases, solver failure rate."""
     n = len(rows)
     handed = [r for r in rows if r["stage1_success"]]
     out = {}
     for v in variants:
-        outcomes = [r["variants"][v] for r in handed if v in r["variants"]]
+        direct = any(r["variants"].get(v, {}).get("one_stage") for r in rows)
+        starts = rows if direct else handed  # a one-stage controller starts on every case
+        outcomes = [r["variants"][v] for r in starts if v in r["variants"]]
         steps = sum(o["steps"] for o in outcomes)
         out[v] = {
-            "handoffs": len(handed),
+            "one_stage": direct,
+            "handoffs": len(starts),
             "stage2_success": sum(o["success"] for o in outcomes),
-            "stage2_rate": sum(o["success"] for o in outcomes) / len(handed) if handed else 0.0,
+            "stage2_rate": sum(o["success"] for o in outcomes) / len(starts) if starts else 0.0,
             "overall_rate": sum(o["success"] for o in outcomes) / n if n else 0.0,
             "solver_failure_rate": sum(o["nonconverged_steps"] for o in outcomes) / steps if steps else 0.0,
             "nonconvergence_endings": sum((o["failure"] or "").startswith("stage2: solver") for o in outcomes),
@@ -296,17 +345,21 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
     if len(set(names)) != len(names):
         raise ValueError(f"variant labels must be unique, got {names}")
     folder.mkdir(parents=True, exist_ok=True)
+    direct = {v.name for v in variants if is_one_stage(v)}
     rows: dict[str, dict] = {}
     todo: list[tuple[InsertionCase, dict | None, tuple[Stage2Variant, ...]]] = []
     for c in cases:
         inputs = _inputs_hash(c, cfg, degrade)
         row, done = _reusable(folder / f"{c.id}.json", inputs, variants)
-        missing = tuple(v for v in variants if v.name not in done)
-        if row is not None and (not missing or not row["stage1_success"]):
+        missing = tuple(v for v in variants if v.name not in done
+                        and (row is None or row["stage1_success"] or v.name in direct))
+        if row is not None and not missing:
             rows[c.id] = row
         else:
             todo.append((c, row, missing))
-    jobs = [PairedJob(c.to_dict(), cfg.to_dict(), missing, tuple(degrade)) for c, _, missing in todo]
+    jobs = [PairedJob(c.to_dict(), cfg.to_dict(), missing, tuple(degrade),
+                      stage1=old is None or any(v.name not in direct for v in missing))
+            for c, old, missing in todo]
     with make_executor(cfg.executor) as ex:
         for i, res in ex.imap_unordered(paired_job, jobs, desc=desc, progress=progress):
             case, old, missing = todo[i]
@@ -314,7 +367,7 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
                 raise RuntimeError(f"case {case.id} failed: {res.describe()}")
             inputs = _inputs_hash(case, cfg, degrade)
             if old is not None:
-                if old.get("handoff_true_g") != res.get("handoff_true_g"):
+                if "handoff_true_g" in res and old.get("handoff_true_g") != res.get("handoff_true_g"):
                     raise RuntimeError(f"case {case.id}: Stage 1 did not reproduce the stored hand-off; "
                                        f"delete {folder / (case.id + '.json')} to run it afresh")
                 res = {**old, "variants": {**old["variants"], **res["variants"]}}
@@ -331,10 +384,9 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
 def paired_report(rows: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
     """Rates per variant and the exact McNemar test of every pair on the shared hand-offs.
 
-    Overall success counts every case (a Stage 1 miss is a failure of every variant)."""
+    Overall success counts every case (a Stage 1 miss is a failure of every staged variant)."""
     table = success_table(rows, names)
-    outcome = {v: [bool(r["stage1_success"] and r["variants"].get(v, {}).get("success")) for r in rows]
-               for v in names}
+    outcome = {v: [overall_success(r, v) for r in rows] for v in names}
     tests = {}
     for i, a in enumerate(names):
         for b in names[i + 1:]:

@@ -7,9 +7,10 @@ The rows, their controllers and the paper's numbers are declared here, before an
 chosen from the outcomes. The report puts ours beside the paper's, with exact McNemar p-values between
 controllers on the same cases, per-material rates, failure reasons and a plot.
 
-Rows that need parts this project does not hold (weights of a profile that was not trained, the one-stage
-baselines' full-task demonstrations, a plugin that is not installed) are reported as not run, with the
-reason, never as numbers.
+The one-stage (direct) baselines, the diffusion policy and the Transformer behaviour cloning trained on the
+full-task demonstrations, start from each case's initial pose with the same seeds; their success is the
+overall success. Controllers that need parts this project does not hold (weights of a profile that was not
+trained, a plugin that is not installed) are reported as not run, with the reason, never as numbers.
 """
 
 from __future__ import annotations
@@ -23,7 +24,13 @@ from typing import Any
 
 from rodforesight.core.cases import InsertionCase, load_cases
 from rodforesight.core.config import RunConfig, apply_override, build, versions
-from rodforesight.core.evaluation.paired import Stage2Variant, paired_markdown, paired_report, run_paired
+from rodforesight.core.evaluation.paired import (
+    Stage2Variant,
+    overall_success,
+    paired_markdown,
+    paired_report,
+    run_paired,
+)
 from rodforesight.core.registry import get_registry
 
 # The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
@@ -31,6 +38,9 @@ from rodforesight.core.registry import get_registry
 # the rigid-lever kinematics (a reference world model on the perception estimate) selecting instead.
 LEARNED = ("no-wm", "gru", "gru-ensemble", "transformer", "rigid-lever")
 REFERENCES = ("straight", "expert")
+# The paper's direct baselines: one policy from the initial pose all the way in (full-task demonstrations).
+ONE_STAGE = ("one-stage-diffusion", "one-stage-bc")
+CONTROLLERS = (*REFERENCES, *ONE_STAGE, *LEARNED)
 
 
 @dataclass(frozen=True)
@@ -51,7 +61,9 @@ class Row:
 
 ROWS: tuple[Row, ...] = (
     Row("id90", "90 in-distribution (flat rod end, realistic sensing)", "in_distribution.json",
-        (*REFERENCES, *LEARNED), paper={"no-wm": 88.9, "gru": 96.7}, target={"gru": 97.0}),
+        (*REFERENCES, *ONE_STAGE, *LEARNED),
+        paper={"one-stage-bc": 0.0, "one-stage-diffusion": 1.1, "no-wm": 88.9, "gru": 96.7, "transformer": 93.3},
+        target={"gru": 97.0}),
     Row("id90-hemisphere", "90 in-distribution, hemispherical rod end", "in_distribution.json",
         (*REFERENCES, "no-wm", "gru"), paper={"no-wm": 88.9, "gru": 96.7},
         overrides=('task.rod.end.shape="hemisphere"',),
@@ -78,13 +90,7 @@ ROWS: tuple[Row, ...] = (
 )
 
 # Rows of the paper's table this project cannot run yet, with the reason (reported, never filled in).
-MISSING: dict[str, str] = {
-    "one-stage diffusion (paper 1.1 %)": "needs a policy trained on the full-task demonstrations "
-                                         "(`collect --full-task`) and a one-stage evaluation from the initial "
-                                         "poses, neither run yet",
-    "one-stage Transformer BC (paper 0.0 %)": "needs the same full-task demonstrations and a Transformer BC "
-                                              "policy plugin, not built yet",
-}
+MISSING: dict[str, str] = {}
 
 
 def row_names() -> tuple[str, ...]:
@@ -108,6 +114,14 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict
     ens = {"type": "gru-ensemble", "options": {"threads": threads, **({"checkpoints": list(members)} if members
                                                                         else {})}}
     out["gru-ensemble"] = Stage2Variant("gru-ensemble", policy, ens, {"type": "disagreement", "options": {}})
+    one = {"type": "diffusion-one-stage", "options": {"threads": threads, **_ckpt(weights.get("one_stage"))}}
+    out["one-stage-diffusion"] = Stage2Variant("one-stage-diffusion", one)
+    if "transformer-bc" in reg.names("policies"):
+        bc = {"type": "transformer-bc", "options": {"threads": threads, **_ckpt(weights.get("bc"))}}
+        out["one-stage-bc"] = Stage2Variant("one-stage-bc", bc)
+    else:
+        out["one-stage-bc"] = ("the Transformer BC plugin is not installed "
+                               "(pip install -e plugins/rodforesight-transformer-bc)")
     if "transformer" in reg.names("world_models"):
         tr = {"type": "transformer", "options": {"threads": threads, **_ckpt(weights.get("transformer"))}}
         out["transformer"] = Stage2Variant("transformer", policy, tr)
@@ -117,6 +131,10 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict
     if profile != "compact" and not weights.get("policy"):
         for name in LEARNED:
             out[name] = f"profile {profile!r}: pass its trained weights (--policy-weights, --gru-weights)"
+    if profile != "compact" and not weights.get("one_stage"):
+        out["one-stage-diffusion"] = f"profile {profile!r}: pass its trained weights (--one-stage-weights)"
+    if profile != "compact" and not weights.get("bc") and isinstance(out["one-stage-bc"], Stage2Variant):
+        out["one-stage-bc"] = f"profile {profile!r}: pass its trained weights (--bc-weights)"
     return out
 
 
@@ -126,10 +144,10 @@ def _ckpt(path: str | None) -> dict[str, str]:
 
 def check_weights(profile: str, weights: dict[str, str]) -> None:
     """Refuse to start when the learned controllers have no weights to run."""
-    for key in ("policy", "gru"):
+    for key in ("policy", "gru", "one_stage", "bc", "transformer"):
         path = weights.get(key)
         if path and not Path(path).exists():
-            raise ValueError(f"--{key}-weights {path!r} does not exist")
+            raise ValueError(f"--{key.replace('_', '-')}-weights {path!r} does not exist")
 
 
 def _row_config(base: dict[str, Any], row: Row) -> RunConfig:
@@ -193,7 +211,7 @@ def per_material(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict
         m = out.setdefault(r["material"], {v: [0, 0] for v in names})
         for v in names:
             m[v][1] += 1
-            m[v][0] += int(bool(r["stage1_success"] and r["variants"].get(v, {}).get("success")))
+            m[v][0] += int(overall_success(r, v))
     return out
 
 
@@ -206,9 +224,9 @@ def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weig
     unknown = [r for r in only if r not in row_names()]
     if unknown:
         raise ValueError(f"--only {unknown[0]!r} is not a row; rows: {', '.join(row_names())}")
-    bad = [v for v in only_variants if v not in (*REFERENCES, *LEARNED)]
+    bad = [v for v in only_variants if v not in CONTROLLERS]
     if bad:
-        raise ValueError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join((*REFERENCES, *LEARNED))}")
+        raise ValueError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join(CONTROLLERS)}")
     available = controllers(profile, weights)
     out.mkdir(parents=True, exist_ok=True)
     reports: dict[str, Any] = {}
@@ -247,9 +265,10 @@ def reproduce_markdown(doc: dict[str, Any]) -> str:
     for name, rep in doc["rows"].items():
         row = rep["row"]
         for v, s in rep["variants"].items():
-            lines.append(f"| {name} | {rep['cases']} | {rep['stage1_success']}/{rep['cases']} | {v} | "
-                         f"{s['stage2_success']}/{s['handoffs']} | {_rate(s)} | {row['paper'].get(v, '–')} | "
-                         f"{row['target'].get(v, '–')} |")
+            stage1 = "– (one stage)" if s.get("one_stage") else f"{rep['stage1_success']}/{rep['cases']}"
+            stage2 = "–" if s.get("one_stage") else f"{s['stage2_success']}/{s['handoffs']}"
+            lines.append(f"| {name} | {rep['cases']} | {stage1} | {v} | {stage2} | {_rate(s)} | "
+                         f"{row['paper'].get(v, '–')} | {row['target'].get(v, '–')} |")
         for v, why in row.get("not_run", {}).items():
             lines.append(f"| {name} | {rep['cases']} | – | {v} | not run: {why} | – | {row['paper'].get(v, '–')} | – |")
     for what, why in doc.get("missing_rows", {}).items():
@@ -297,7 +316,7 @@ def plot_rows(doc: dict[str, Any], path: Path) -> None:
     rows = list(doc["rows"].items())
     if not rows:
         return
-    names = [v for v in (*REFERENCES, *LEARNED) if any(v in r["variants"] for _, r in rows)]
+    names = [v for v in CONTROLLERS if any(v in r["variants"] for _, r in rows)]
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(rows), 3.6))
     width = 0.8 / max(1, len(names))
     for j, v in enumerate(names):

@@ -71,3 +71,17 @@ class DemoDataset(Dataset):
         if self._columns is not None and "actions" in self._columns:
             return self._columns["actions"].mean(0)
         return torch.from_numpy(np.asarray(self.view.column("actions"), dtype=np.float32).mean(0))
+
+
+def phase_balanced_weights(phase: np.ndarray) -> np.ndarray:
+    """Sampling weights that give each phase stratum (transition, insertion, terminal) the same total
+    weight, uniform inside a stratum: the paper's phase sampling, so the short insertion and terminal
+    parts of long trajectories are seen as often as their transition part."""
+    phase = np.asarray(phase).reshape(-1)
+    if phase.size == 0:
+        raise ValueError("phase sampling needs at least one sample")
+    w = np.empty(len(phase))
+    for p in np.unique(phase):
+        m = phase == p
+        w[m] = 1.0 / m.sum()
+    return w / w.sum()

@@ -281,3 +281,24 @@ def run_episode(plant: Plant, case: InsertionCase, task: TaskSpec, servo: Stage1
     result.snapshots["end"] = frame.observation
     result.wall_s = time.perf_counter() - t0
     return result
+
+
+def run_full_task(plant: Plant, case: InsertionCase, task: TaskSpec, policy: ChunkPolicy, seed: int,
+                  lever_mm: float) -> EpisodeResult:
+    """The one-stage episode: ``policy`` from the case's initial configuration all the way in.
+
+    No Stage 1 runs and nothing is handed off: the plant switches to its Stage 2 rules (the config's
+    ``task.stage2``: one-stage action box, control budget, success rule) on the initial state at once,
+    so the recording starts with the first control. ``stage1_success`` is set (there is no Stage 1 to
+    fail), so ``result.success`` means the rod went in."""
+    import time
+
+    t0 = time.perf_counter()
+    result = EpisodeResult(case.id, case.material)
+    plant.reset(case, seed)
+    context = {"task": task, "lever_mm": lever_mm, "diameter_mm": case.diameter_mm, "case": case}
+    result.stage1_success = True
+    frame = run_stage2_from_handoff(plant, policy, None, task, context, seed, result)
+    result.final_g = [float(v) for v in frame.info["geometry"].g]
+    result.wall_s = time.perf_counter() - t0
+    return result

@@ -8,6 +8,7 @@ runner hands them over: a component that is not privileged sees no truth and no 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -20,11 +21,12 @@ from rodforesight.core.policy import (
     WorldModel,
     context_for,
     frames_for,
+    is_full_task,
 )
 from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.env import InsertionEnv
 from rodforesight.core.rollout.plant import EnvPlant
-from rodforesight.core.task import TaskSpec
+from rodforesight.core.task import TaskSpec, one_stage
 from rodforesight.testing.common import FAR, NEAR, require
 
 
@@ -101,9 +103,11 @@ def check_policy(policy: Any, task: TaskSpec | None = None, backend: str = "coss
     a boolean ``handed_off`` that stays false. A chunk policy proposes ``k`` (default: the task's K) chunks
     from a near-hand-off pose: shape ``[k, H, 6]``, finite, inside the Stage 2 bounds, reproducible for the
     same history and seed, and a second decision after an executed prefix. ``privileged`` must be a bool; a
-    policy that is not privileged gets no truth (reading ``Frame.info`` or the case fails the check).
+    policy that is not privileged gets no truth (reading ``Frame.info`` or the case fails the check). A
+    one-stage policy (``full_task = True``) is checked under the one-stage task unless ``task`` is given.
     """
-    task = task or TaskSpec()
+    if task is None:  # a one-stage policy acts under the one-stage task's box and budget
+        task = replace(TaskSpec(), stage2=one_stage()) if is_full_task(policy) else TaskSpec()
     registry = registry or get_registry()
     stage1 = isinstance(policy, Stage1Controller)
     require(stage1 or isinstance(policy, ChunkPolicy),

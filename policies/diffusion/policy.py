@@ -55,6 +55,8 @@ class DiffusionPolicy:
     """Stage 2 diffusion policy: K chunks of H actions from the latest side + wrist label frames."""
 
     privileged = False
+    #: weights loaded when the ``checkpoint`` option is empty
+    shipped: Path = SHIPPED
 
     def __init__(self, spec: Stage2Spec | None = None, *, checkpoint: str | None = None, profile: str = "compact",
                  device: str = "cpu", threads: int | None = None, seed: int = 0, traced: bool = True,
@@ -64,14 +66,15 @@ class DiffusionPolicy:
         self.traced = traced
         if threads:
             torch.set_num_threads(int(threads))
-        path = Path(checkpoint) if checkpoint else (SHIPPED if SHIPPED.exists() and not config else None)
+        shipped = type(self).shipped
+        path = Path(checkpoint) if checkpoint else (shipped if shipped.exists() and not config else None)
         if path is not None:
             self.model, self.manifest = self.load(path, device)
         else:
             warnings.warn(f"DiffusionPolicy has no checkpoint: its proposals come from an untrained {profile!r} "
                           "network; pass checkpoint=PATH (see `rodforesight train policy`)", stacklevel=2)
             torch.manual_seed(seed)
-            self.model = DiffusionModel(DiffusionConfig.from_profile(profile, **config)).to(self.device).eval()
+            self.model = DiffusionModel(self.make_config(profile, **config)).to(self.device).eval()
             self.manifest = {"untrained": True, "profile": profile}
         self.config: DiffusionConfig = self.model.config
         self._check_spec()
@@ -92,9 +95,14 @@ class DiffusionPolicy:
         return model.to(torch.device(device)).eval(), manifest
 
     @classmethod
+    def make_config(cls, profile: str = "compact", **overrides: Any) -> DiffusionConfig:
+        """This policy's network config for a profile (the Stage 2 policy: the profile itself)."""
+        return DiffusionConfig.from_profile(profile, **overrides)
+
+    @classmethod
     def build_trainable(cls, profile: str = "compact", **overrides: Any) -> DiffusionModel:
         """The untrained network of a profile: the training hook used by ``rodforesight train policy``."""
-        cfg = DiffusionConfig.from_profile(profile, **overrides)
+        cfg = cls.make_config(profile, **overrides)
         torch.manual_seed(cfg.seed)
         return DiffusionModel(cfg)
 

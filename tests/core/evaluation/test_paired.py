@@ -122,3 +122,41 @@ def test_executed_prediction_errors_compare_the_chosen_prediction_with_what_happ
          "actual_path": [[0, 0, 0, 0, 0]] * 3 + [[0.0, 0.0, 2.0, 0.0, 0.0]]}
     out = executed_prediction_errors([d, {"executed": 4, "chosen": 0}])
     assert out == {"radial_mm": [0.5], "tilt_deg": [1.0], "executed": [4]}
+
+
+def test_a_one_stage_variant_starts_from_the_initial_pose_and_resumes_without_stage1(tmp_path):
+    import json
+
+    from rodforesight.core.evaluation.paired import overall_success, paired_report, run_paired
+
+    case = load_cases(cases_dir() / "in_distribution.json")[0]
+    cfg = load_config(overrides=['executor.type="serial"'])
+    direct = Stage2Variant("direct", {"type": "full-task-expert", "options": {}})
+    straight = Stage2Variant("straight", {"type": "straight", "options": {}})
+    row = run_paired([case], cfg, [direct], tmp_path, progress=False)[0]
+    o = row["variants"]["direct"]
+    assert o["one_stage"] is True and row["stage1_success"] is not None
+    # it ran the whole task under the one-stage budget: more controls than Stage 2 alone may take (160)
+    assert o["success"] and o["controls"] > 160 and o["controls"] <= 260
+    path = tmp_path / f"{case.id}.json"
+    stored = json.loads(path.read_text())
+    stored["variants"]["direct"]["marker"] = "kept"
+    path.write_text(json.dumps(stored))
+    both = run_paired([case], cfg, [direct, straight], tmp_path, progress=False)[0]
+    assert both["variants"]["direct"]["marker"] == "kept" and "straight" in both["variants"]
+    assert both["handoff_true_g"] == row["handoff_true_g"]
+    # a Stage 1 miss fails the staged variants, not the one-stage one
+    failed = {**both, "stage1_success": False}
+    assert overall_success(failed, "direct") and not overall_success(failed, "straight")
+    report = paired_report([failed], ["direct", "straight"])
+    assert report["variants"]["direct"]["one_stage"] and report["variants"]["direct"]["handoffs"] == 1
+    assert report["variants"]["direct"]["overall_rate"] == 1.0 and report["variants"]["straight"]["handoffs"] == 0
+
+
+def test_a_one_stage_variant_with_a_world_model_is_refused():
+    from rodforesight.core.evaluation.paired import is_one_stage
+
+    assert not is_one_stage(Stage2Variant("s", {"type": "straight", "options": {}}))
+    bad = Stage2Variant("d", {"type": "full-task-expert", "options": {}}, {"type": "rigid-lever", "options": {}})
+    with pytest.raises(ValueError, match="runs without a world model"):
+        is_one_stage(bad)

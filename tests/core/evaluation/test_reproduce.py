@@ -16,11 +16,15 @@ def test_rows_are_declared_with_references_and_the_papers_numbers():
     for row in ROWS:
         assert {"straight", "expert"} <= set(row.variants), row.name  # references beside every learned row
     id90 = next(r for r in ROWS if r.name == "id90")
-    assert id90.paper == {"no-wm": 88.9, "gru": 96.7}
+    assert id90.paper["no-wm"] == 88.9 and id90.paper["gru"] == 96.7
+    assert id90.paper["one-stage-diffusion"] == 1.1 and id90.paper["one-stage-bc"] == 0.0
+    assert {"one-stage-diffusion", "one-stage-bc"} <= set(id90.variants)
     available = controllers("compact", {})
     assert available["gru"].world_model["type"] == "gru" and available["no-wm"].world_model["type"] == "none"
     assert available["gru-ensemble"].selector == {"type": "disagreement", "options": {}}
     assert isinstance(controllers("paper", {})["gru"], str)  # the paper profile needs its weights
+    assert isinstance(controllers("paper", {})["one-stage-diffusion"], str)
+    assert available["one-stage-bc"].stage2["type"] == "transformer-bc"
 
 
 def test_a_two_case_row_runs_resumes_and_reports(tmp_path, capsys):
@@ -50,3 +54,25 @@ def test_unknown_rows_and_controllers_are_refused(tmp_path, capsys):
 def test_the_markdown_lists_rows_not_run_with_their_reason():
     doc = {"profile": "compact", "rows": {}, "missing_rows": {"x": "needs y"}, "wall_s_this_run": 0.0}
     assert "| x | – | – | – | not run: needs y |" in reproduce_markdown(doc)
+
+
+def test_one_stage_controllers_show_no_stage1_and_count_every_case():
+    from rodforesight.core.evaluation.paired import paired_report
+    from rodforesight.core.evaluation.reproduce import per_material
+
+    ok = {"success": True, "failure": None, "steps": 10, "nonconverged_steps": 0, "contact_steps": 0}
+    bad = {**ok, "success": False, "failure": "stage2: control budget exhausted"}
+    rows = [  # Stage 1 missed on the second case: the staged controller fails there, the direct one may not
+        {"case_id": "a", "material": "m", "stage1_success": True,
+         "variants": {"straight": ok, "direct": {**bad, "one_stage": True}}},
+        {"case_id": "b", "material": "m", "stage1_success": False, "variants": {"direct": {**ok, "one_stage": True}}},
+    ]
+    rep = paired_report(rows, ["straight", "direct"])
+    assert rep["variants"]["direct"]["handoffs"] == 2 and rep["variants"]["direct"]["overall_rate"] == 0.5
+    assert rep["variants"]["straight"]["handoffs"] == 1 and rep["variants"]["straight"]["overall_rate"] == 0.5
+    assert rep["mcnemar"]["straight vs direct"]["a_only"] == 1 and rep["mcnemar"]["straight vs direct"]["b_only"] == 1
+    assert per_material(rows, ["straight", "direct"]) == {"m": {"straight": [1, 2], "direct": [1, 2]}}
+    rep["row"] = {"paper": {"direct": 1.1}, "target": {}, "not_run": {}, "note": ""}
+    md = reproduce_markdown({"profile": "compact", "rows": {"id90": rep}, "missing_rows": {}, "wall_s_this_run": 1})
+    assert "| id90 | 2 | – (one stage) | direct | – | 50.0 | 1.1 | – |" in md
+    assert "| id90 | 2 | 1/2 | straight | 1/1 | 50.0 |" in md

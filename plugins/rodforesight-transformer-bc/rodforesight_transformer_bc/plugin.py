@@ -1,0 +1,17 @@
+"""Cheap plugin module: declares the ``transformer-bc`` policy without importing torch or the network."""
+
+from __future__ import annotations
+
+from rodforesight.core.hookspecs import PluginSpec, hookimpl
+
+POLICIES = [
+    PluginSpec("transformer-bc", "rodforesight_transformer_bc.policy:TransformerBCPolicy",
+               "one-stage deterministic Transformer behaviour cloning from the initial pose (option checkpoint)",
+               options="rodforesight_transformer_bc.configuration:TransformerBCOptions", role="stage2"),
+]
+
+
+@hookimpl
+def rodforesight_policies() -> list[PluginSpec]:
+    """The Transformer behaviour-cloning policy of this distribution."""
+    return list(POLICIES)
