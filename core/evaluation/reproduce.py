@@ -131,11 +131,22 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict
     if profile != "compact" and not weights.get("policy"):
         for name in LEARNED:
             out[name] = f"profile {profile!r}: pass its trained weights (--policy-weights, --gru-weights)"
-    if profile != "compact" and not weights.get("one_stage"):
-        out["one-stage-diffusion"] = f"profile {profile!r}: pass its trained weights (--one-stage-weights)"
-    if profile != "compact" and not weights.get("bc") and isinstance(out["one-stage-bc"], Stage2Variant):
-        out["one-stage-bc"] = f"profile {profile!r}: pass its trained weights (--bc-weights)"
+    for name, key, flag in (("one-stage-diffusion", "one_stage", "--one-stage-weights"),
+                            ("one-stage-bc", "bc", "--bc-weights")):
+        variant = out[name]
+        if isinstance(variant, str) or weights.get(key):
+            continue
+        if profile != "compact":
+            out[name] = f"profile {profile!r}: pass its trained weights ({flag})"
+        elif not _shipped(reg, variant.stage2["type"]):
+            out[name] = f"no shipped compact weights for {variant.stage2['type']!r}: train them and pass {flag}"
     return out
+
+
+def _shipped(reg: Any, policy: str) -> bool:
+    """Whether a registered policy carries shipped weights (its class's ``shipped`` file exists)."""
+    path = getattr(reg.load("policies", policy), "shipped", None)
+    return path is not None and Path(path).exists()
 
 
 def _ckpt(path: str | None) -> dict[str, str]:

@@ -36,6 +36,8 @@ class TransformerBCPolicy:
 
     privileged = False
     full_task = True
+    #: weights loaded when the ``checkpoint`` option is empty
+    shipped: Path = SHIPPED
 
     def __init__(self, spec: Stage2Spec | None = None, *, checkpoint: str | None = None, device: str = "cpu",
                  threads: int | None = None, seed: int = 0) -> None:
@@ -43,7 +45,8 @@ class TransformerBCPolicy:
         self.device = torch.device(device)
         if threads:
             torch.set_num_threads(int(threads))
-        path = Path(checkpoint) if checkpoint else (SHIPPED if SHIPPED.exists() else None)
+        shipped = type(self).shipped
+        path = Path(checkpoint) if checkpoint else (shipped if shipped.exists() else None)
         if path is not None:
             self.net, self.manifest = self.load(path, device)
         else:
