@@ -269,8 +269,9 @@ def _rate(v: dict[str, Any]) -> str:
 def reproduce_markdown(doc: dict[str, Any]) -> str:
     """The results table (ours beside the paper's), McNemar tests, per material, failures, not-run rows."""
     lines = [f"# RodForesight results on our simulator ({doc['profile']} profile)", "",
-             "Overall success counts every case from its initial pose (a Stage 1 miss fails every controller). "
-             "Staged controllers share each case's Stage 1 hand-off and seeds; McNemar is exact and two-sided.", "",
+             "Overall success counts every case from its initial pose (a Stage 1 miss fails every staged controller). "
+             "Staged controllers share each case's Stage 1 hand-off and seeds; one-stage controllers start from "
+             "the initial pose with the same seeds; McNemar is exact and two-sided.", "",
              "| row | cases | Stage 1 | controller | Stage 2 | overall % | paper % | target % |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, rep in doc["rows"].items():

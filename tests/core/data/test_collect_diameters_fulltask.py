@@ -20,18 +20,18 @@ from rodforesight.core.task import Stage2Spec
 
 NOISE = ['stage2.type="noisy-expert"', "stage2.options.noise=0.15"]  # how runs/demos was collected
 
-# Computed with the code before --diameters / --full-task existed (commit 56d2423).
+# Cases are pure data: their digests are exact on every machine (computed with the code before
+# --diameters / --full-task existed, commit 56d2423).
 CASES_DIGEST = "db1f0f120c82415abf922f0f046ae722d6924cf5a051572b4c1869eae6fc6f63"  # demo_case(0, 7, ..., 595)
-REFERENCE = {  # index: (overrides, case digest, samples digest, attempt-record digest)
-    0: ([], "81badf207c1335ac327f187e7a34e658b46131d4432669cbc01a995c50326757",
-        "f38aec03823a949c7807883416f2608a51c26951d650cf6c09e5b50d6db2c5b1",
-        "e242335cd40bc455d5eabbcff4ef917b6bc5779086bdd49587bf6d1b51275627"),
-    1: (NOISE, "625ac8a9979cf6ed7faf0a41de97ae032c0e22cc39a3da9b653547e1a1735ff9",
-        "ef4fc137a7ce3b06fa24d824dd206886a1003d0fd98a5d7cf61ed7b585f1efe2",
-        "41274b42c07865efe70fb9189f76931fac1643db069482ef123e377e437f5749"),
+# The simulated samples are deterministic on one machine, but the native kernels are compiled for the host
+# CPU, so their last bits differ between machines (the byte digests of commit 56d2423 hold on some machines
+# only). The reference is therefore a fingerprint (``fingerprint``): shapes, integer columns exactly,
+# float columns by their sum and absolute sum to a relative 1e-6, frames by their label counts to 1e-4.
+REFERENCE = {  # index: (overrides, case digest)
+    0: ([], "81badf207c1335ac327f187e7a34e658b46131d4432669cbc01a995c50326757"),
+    1: (NOISE, "625ac8a9979cf6ed7faf0a41de97ae032c0e22cc39a3da9b653547e1a1735ff9"),
 }
-# content hash of `collect --trajectories 1` (the store made of REFERENCE[0]'s samples)
-DEFAULT_STORE_HASH = "sha256:5efeebe8c1f4416c4631716e80310bcf8b0b18927031d41044454dddf3b7ad46"
+FINGERPRINTS = json.loads((Path(__file__).parent / "default_demonstrations.json").read_text())
 
 
 def digest(obj: dict) -> str:
@@ -46,6 +46,60 @@ def digest(obj: dict) -> str:
         else:
             h.update(f"{k}|".encode() + json.dumps(v, sort_keys=True, default=float).encode())
     return h.hexdigest()
+
+
+def fingerprint(obj: dict) -> dict:
+    """A machine-tolerant summary of samples or a record: per key the shape and dtype kind, integer arrays
+    and JSON values exactly (floats among them rounded to 9 significant digits), float arrays by sum and
+    absolute sum, uint8 frames by the count of each label."""
+    out = {}
+    for k in sorted(obj):
+        v = obj[k]
+        if isinstance(v, np.ndarray):
+            a = np.asarray(v)
+            entry = {"shape": list(a.shape), "kind": a.dtype.kind}
+            if a.dtype == np.uint8 and a.ndim >= 4:
+                entry["labels"] = np.bincount(a.ravel(), minlength=5).tolist()
+            elif a.dtype.kind == "f":
+                finite = np.nan_to_num(a, nan=0.0)
+                entry.update(sum=float(finite.sum()), abs=float(np.abs(finite).sum()), nan=int(np.isnan(a).sum()))
+            else:
+                entry["values"] = a.ravel().tolist()
+            out[k] = entry
+        else:
+            out[k] = json.loads(json.dumps(v, default=float), parse_float=lambda x: float(f"{float(x):.9g}"))
+    return out
+
+
+def assert_fingerprint(got: dict, want: dict, where: str, rel: float = 1e-6, atol: float = 1e-6,
+                       kinds: bool = True) -> None:
+    """``got`` matches ``want``: exact keys, shapes and integers; float sums to ``rel`` / ``atol``, label
+    counts to 1e-4; ``kinds``: the dtype kinds too (a store keeps floats as float32)."""
+    assert sorted(got) == sorted(want), where
+    for k, w in want.items():
+        g = got[k]
+        if isinstance(w, dict) and "shape" in w:
+            assert g["shape"] == w["shape"] and (not kinds or g["kind"] == w["kind"]), f"{where}: {k}"
+            if "labels" in w:
+                assert np.allclose(g["labels"], w["labels"], rtol=1e-4, atol=2), f"{where}: {k} labels"
+            elif "sum" in w:
+                assert g["nan"] == w["nan"], f"{where}: {k} NaNs"
+                for s in ("sum", "abs"):
+                    assert g[s] == pytest.approx(w[s], rel=rel, abs=atol), f"{where}: {k} {s}"
+            else:
+                assert g["values"] == w["values"], f"{where}: {k}"
+        else:
+            assert _approx(g, w), f"{where}: {k}: {g!r} != {w!r}"
+
+
+def _approx(g, w) -> bool:
+    if isinstance(w, dict):
+        return isinstance(g, dict) and sorted(g) == sorted(w) and all(_approx(g[k], w[k]) for k in w)
+    if isinstance(w, list):
+        return isinstance(g, list) and len(g) == len(w) and all(_approx(a, b) for a, b in zip(g, w, strict=True))
+    if isinstance(w, float):
+        return g == pytest.approx(w, rel=1e-6, abs=1e-6)
+    return g == w
 
 
 def _attempts(out: Path) -> list[dict]:
@@ -66,15 +120,18 @@ def test_default_cases_unchanged():
 
 
 @pytest.mark.parametrize("index", sorted(REFERENCE))
-def test_default_demonstrations_bit_identical(index):
-    overrides, case_digest, samples_digest, record_digest = REFERENCE[index]
+def test_default_demonstrations_unchanged(index):
+    overrides, case_digest = REFERENCE[index]
     cfg = load_config(overrides=overrides)
     case = demo_case(index, cfg.cases, cfg.seed)
     assert digest(case.to_dict()) == case_digest
     res = collect_job(CollectJob(index, case.to_dict(), cfg.to_dict(), val_cells(cfg.cases, cfg.seed)))
     samples = res.pop("samples")
-    assert digest(samples) == samples_digest
-    assert digest(res) == record_digest
+    info = samples.pop("info")
+    want = FINGERPRINTS[str(index)]
+    assert_fingerprint(fingerprint(samples), want["samples"], f"trajectory {index} samples")
+    assert_fingerprint(fingerprint(info), want["info"], f"trajectory {index} info")
+    assert_fingerprint(fingerprint(res), want["record"], f"trajectory {index} record")
 
 
 def test_diameter_assignment_is_balanced_and_unconfounded():
@@ -188,7 +245,11 @@ def test_default_collection_meta_and_hash_unchanged(tmp_path, capsys):
     with _store(out) as store:
         assert "collect" not in store.meta and "full_task" not in store.meta
         assert "diameters" not in store.meta["summary"]
-        assert store.content_hash() == DEFAULT_STORE_HASH
+        view = store.view()
+        stored = {k: view.column(k) for k in ("frames", "actions", "g", "future_g")}
+    want = {k: v for k, v in FINGERPRINTS["0"]["samples"].items() if k in stored}
+    # the store keeps float32: sums to float32 precision
+    assert_fingerprint(fingerprint(stored), want, "the default store", rel=1e-5, atol=1e-2, kinds=False)
     assert "diameter_mm" not in _attempts(out)[0]
     capsys.readouterr()
     assert main(["collect", "--trajectories", "1", "--diameters", "4", "--out", str(out)]) == 2
