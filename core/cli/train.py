@@ -73,12 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.runs < 1:
         raise ValueError(f"--runs={args.runs} must be >= 1")
     if args.runs == 1:
-        from rodforesight.core.learning.trainer import train_on_store  # torch: only when training
-
-        model = cls.build_trainable(args.profile, **overrides)
-        summary = train_on_store(model, args.data, args.out, epochs=args.epochs, resume=args.resume,
-                                 device=args.device, limit_samples=args.limit_samples, threads=args.threads,
-                                 progress=not args.no_progress)
+        summary = _train_one(cls.build_trainable(args.profile, **overrides), args.data, args.out, args)
         print(json.dumps(summary, indent=1))
         return 0
     doc = _train_runs(lambda **kw: cls.build_trainable(args.profile, **{**overrides, **kw}), args.data, args,
@@ -87,13 +82,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_one(model, data: str, out, args: argparse.Namespace) -> dict:
+    """One resumable training run of ``model`` on ``data`` into ``out`` with the command's settings."""
+    from rodforesight.core.learning.trainer import train_on_store  # torch: only when training
+
+    return train_on_store(model, data, out, epochs=args.epochs, resume=args.resume, device=args.device,
+                          limit_samples=args.limit_samples, threads=args.threads, progress=not args.no_progress)
+
+
 def _train_runs(build, data: str, args: argparse.Namespace, runs: int, prefix: str) -> dict:
     """Train ``runs`` independent runs (seeds ``seed``, ``seed + 1``, ...: initialisation and data order) in
     ``OUT/<prefix>-N/``, each resumable, and copy the lowest validation loss to ``OUT/best.*``."""
     import shutil
     from pathlib import Path
-
-    from rodforesight.core.learning.trainer import train_on_store
 
     probe = build()
     out = Path(args.out)
@@ -101,9 +102,7 @@ def _train_runs(build, data: str, args: argparse.Namespace, runs: int, prefix: s
     for r in range(runs):
         seed = int(probe.config.seed) + r
         model = probe if r == 0 else build(seed=seed)
-        summary = train_on_store(model, data, out / f"{prefix}-{r}", epochs=args.epochs, resume=args.resume,
-                                 device=args.device, limit_samples=args.limit_samples, threads=args.threads,
-                                 progress=not args.no_progress)
+        summary = _train_one(model, data, out / f"{prefix}-{r}", args)
         results.append({prefix: r, "seed": seed, **summary})
     best = min(results, key=lambda s: (s.get("best") or {}).get("score", float("inf")))
     for suffix in (".safetensors", ".json"):

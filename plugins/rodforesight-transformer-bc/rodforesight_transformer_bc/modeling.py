@@ -16,7 +16,7 @@ import torch
 from torch import Tensor, nn
 
 from rodforesight.policies.diffusion.configuration import DiffusionConfig
-from rodforesight.policies.diffusion.modeling import ObservationEncoder
+from rodforesight.policies.diffusion.modeling import DiffusionModel, ObservationEncoder
 
 from .configuration import TransformerBCConfig
 
@@ -43,16 +43,9 @@ class TransformerBCNet(nn.Module):
         self.register_buffer("action_low", torch.tensor(cfg.action_low), persistent=False)
         self.register_buffer("action_high", torch.tensor(cfg.action_high), persistent=False)
 
-    def encode_actions(self, a: Tensor) -> Tensor:
-        """Physical actions -> [-1, 1] per component (degenerate components -> 0)."""
-        span = self.action_high - self.action_low
-        safe = torch.where(span > 0, span, torch.ones_like(span))
-        return torch.where(span > 0, 2.0 * (a - self.action_low) / safe - 1.0, torch.zeros_like(a))
-
-    def decode_actions(self, z: Tensor) -> Tensor:
-        """[-1, 1] -> physical actions inside the box."""
-        a = self.action_low + (z + 1.0) * 0.5 * (self.action_high - self.action_low)
-        return torch.maximum(torch.minimum(a, self.action_high), self.action_low)
+    # the diffusion policy's normalisation by the box, applied to this network's buffers (same definitions)
+    encode_actions = DiffusionModel.encode_actions
+    decode_actions = DiffusionModel.decode_actions
 
     def forward(self, frames: Tensor) -> Tensor:
         """Normalised action sequences ``[B, H, 6]`` in [-1, 1] from label frames ``[B, T, V, H, W]``."""
