@@ -76,8 +76,10 @@ def run(args: argparse.Namespace) -> int:
         summary = _train_one(cls.build_trainable(args.profile, **overrides), args.data, args.out, args)
         print(json.dumps(summary, indent=1))
         return 0
-    doc = _train_runs(lambda **kw: cls.build_trainable(args.profile, **{**overrides, **kw}), args.data, args,
-                      args.runs, "run")
+    def build(**kw):
+        return cls.build_trainable(args.profile, **{**overrides, **kw})
+
+    doc = _train_runs(build, build(), args.data, args, args.runs, "run")
     print(json.dumps(doc, indent=1, default=str))
     return 0
 
@@ -90,13 +92,13 @@ def _train_one(model, data: str, out, args: argparse.Namespace) -> dict:
                           limit_samples=args.limit_samples, threads=args.threads, progress=not args.no_progress)
 
 
-def _train_runs(build, data: str, args: argparse.Namespace, runs: int, prefix: str) -> dict:
+def _train_runs(build, probe, data: str, args: argparse.Namespace, runs: int, prefix: str) -> dict:
     """Train ``runs`` independent runs (seeds ``seed``, ``seed + 1``, ...: initialisation and data order) in
-    ``OUT/<prefix>-N/``, each resumable, and copy the lowest validation loss to ``OUT/best.*``."""
+    ``OUT/<prefix>-N/``, each resumable, and copy the lowest validation loss to ``OUT/best.*``; ``probe`` is
+    the first run's model, ``build(seed=...)`` makes the others."""
     import shutil
     from pathlib import Path
 
-    probe = build()
     out = Path(args.out)
     results = []
     for r in range(runs):
@@ -122,9 +124,10 @@ def run_world_model(args: argparse.Namespace) -> int:
     def build(**kw):
         return cls.build_trainable(args.profile, policy_checkpoint=args.policy, **{**overrides, **kw})
 
-    probe_replicas = args.replicas or int(getattr(build().config, "replicas", 1))
-    if probe_replicas < 1:
-        raise ValueError(f"--replicas={probe_replicas} must be >= 1")
-    doc = _train_runs(build, args.branches, args, probe_replicas, "replica")
+    probe = build()
+    replicas = args.replicas or int(getattr(probe.config, "replicas", 1))
+    if replicas < 1:
+        raise ValueError(f"--replicas={replicas} must be >= 1")
+    doc = _train_runs(build, probe, args.branches, args, replicas, "replica")
     print(json.dumps(doc, indent=1, default=str))
     return 0

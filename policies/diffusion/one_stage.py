@@ -17,24 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from rodforesight.core.task import Stage2Spec, one_stage
+from rodforesight.core.task import ONE_STAGE_BOUNDS, Stage2Spec, one_stage
 
 from .configuration import DiffusionConfig
 from .modeling import DiffusionModel
 from .policy import DiffusionPolicy
 
 SHIPPED_ONE_STAGE = Path(__file__).parent / "weights" / "one-stage-compact.safetensors"
-
-
-def one_stage_spec() -> Stage2Spec:
-    """The one-stage task's Stage 2 spec (box, budget) on the paper's defaults."""
-    return one_stage()
-
-
-def one_stage_bounds() -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The one-stage task's action box (low, high)."""
-    bounds = one_stage_spec().bounds
-    return tuple(bounds.low), tuple(bounds.high)
 
 
 class PhaseSampledDiffusionModel(DiffusionModel):
@@ -56,13 +45,13 @@ class OneStageDiffusionPolicy(DiffusionPolicy):
     shipped = SHIPPED_ONE_STAGE
 
     def __init__(self, spec: Stage2Spec | None = None, **options: Any) -> None:
-        super().__init__(spec or one_stage_spec(), **options)
+        super().__init__(spec or one_stage(), **options)
 
     @classmethod
     def make_config(cls, profile: str = "compact", **overrides: Any) -> DiffusionConfig:
         """The profile with the one-stage box as its action normalisation; it keeps the profile's name
         unless ``overrides`` change the architecture further."""
-        low, high = one_stage_bounds()
+        low, high = ONE_STAGE_BOUNDS.low, ONE_STAGE_BOUNDS.high
         base = DiffusionConfig.from_profile(profile, action_low=low, action_high=high)
         cfg = DiffusionConfig.from_profile(profile, **{"action_low": low, "action_high": high, **overrides})
         return replace(cfg, profile=profile) if cfg.architecture() == base.architecture() else cfg

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+from rodforesight.core.task import ONE_STAGE_BOUNDS
+
 #: Fields that do not change the weights' shapes or meaning (not checked when a checkpoint loads).
 TRAINING_FIELDS = frozenset({"profile", "epochs", "batch_size", "lr", "weight_decay", "ema_decay", "grad_clip",
                              "seed", "dropout"})
@@ -21,12 +23,6 @@ def _encoder(profile: str) -> dict[str, Any]:
     from rodforesight.policies.diffusion.configuration import DiffusionConfig
 
     return DiffusionConfig.from_profile(profile).to_dict()
-
-
-def _box() -> tuple[tuple[float, ...], tuple[float, ...]]:
-    from rodforesight.policies.diffusion.one_stage import one_stage_bounds
-
-    return one_stage_bounds()
 
 
 #: Network profiles: field overrides of the defaults (which are the compact profile).
@@ -56,8 +52,8 @@ class TransformerBCConfig:
     dropout: float = 0.1
     horizon: int = 16
     action_dim: int = 6
-    action_low: tuple[float, ...] = field(default_factory=lambda: _box()[0])
-    action_high: tuple[float, ...] = field(default_factory=lambda: _box()[1])
+    action_low: tuple[float, ...] = field(default_factory=lambda: ONE_STAGE_BOUNDS.low)
+    action_high: tuple[float, ...] = field(default_factory=lambda: ONE_STAGE_BOUNDS.high)
     # training (compact: 30 epochs, batch 64, AdamW 3e-4, EMA 0.999)
     epochs: int = 30
     batch_size: int = 64

@@ -21,8 +21,7 @@ import numpy as np
 import torch
 
 from rodforesight.core.policy import Frame
-from rodforesight.core.task import Stage2Spec, TaskSpec
-from rodforesight.policies.diffusion.one_stage import one_stage_spec
+from rodforesight.core.task import Stage2Spec, TaskSpec, one_stage
 from rodforesight.policies.diffusion.policy import observation_frames
 
 from .configuration import TransformerBCConfig
@@ -41,7 +40,7 @@ class TransformerBCPolicy:
 
     def __init__(self, spec: Stage2Spec | None = None, *, checkpoint: str | None = None, device: str = "cpu",
                  threads: int | None = None, seed: int = 0) -> None:
-        self.spec = spec or one_stage_spec()
+        self.spec = spec or one_stage()
         self.device = torch.device(device)
         if threads:
             torch.set_num_threads(int(threads))
@@ -83,7 +82,7 @@ class TransformerBCPolicy:
     def from_model(cls, net: TransformerBCNet, spec: Stage2Spec | None = None) -> TransformerBCPolicy:
         """A policy around an in-memory network (tests, right after training)."""
         self = cls.__new__(cls)
-        self.spec, self.device = spec or one_stage_spec(), next(net.parameters()).device
+        self.spec, self.device = spec or one_stage(), next(net.parameters()).device
         self.net, self.manifest, self.config = net.eval(), {"in_memory": True}, net.config
         self._check_spec()
         return self
