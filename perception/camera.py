@@ -28,6 +28,7 @@ configuration of the committed case sets and through the insertion; ``perception
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,15 @@ def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndar
     return np.stack([x, y, z], axis=1)
 
 
+@functools.lru_cache(maxsize=32)
+def _pixel_directions(k: Intrinsics) -> np.ndarray:
+    """Read-only camera-frame pixel rays of ``k`` (computed once per intrinsics: every frame needs them)."""
+    j, i = np.meshgrid(np.arange(k.width) + 0.5, np.arange(k.height) + 0.5)
+    d = np.stack([(j - k.cx) / k.fx, (i - k.cy) / k.fy, np.ones_like(j)], axis=-1)
+    d.flags.writeable = False
+    return d
+
+
 @dataclass(frozen=True)
 class Camera:
     """A calibrated pinhole camera: intrinsics plus pose (position and ``R_wc``) in the world, mm."""
@@ -105,9 +115,7 @@ class Camera:
 
     def pixel_directions(self) -> np.ndarray:
         """Camera-frame ray directions ``[H, W, 3]`` through each pixel centre, scaled so z = 1."""
-        k = self.intrinsics
-        j, i = np.meshgrid(np.arange(k.width) + 0.5, np.arange(k.height) + 0.5)
-        return np.stack([(j - k.cx) / k.fx, (i - k.cy) / k.fy, np.ones_like(j)], axis=-1)
+        return _pixel_directions(self.intrinsics)
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
         """World ray origin ``[3]`` and directions ``[H, W, 3]`` (z-scaled: t along a ray is z-depth)."""

@@ -181,6 +181,11 @@ def fit_cylinder(
     return q, t
 
 
+def _cross(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (``np.cross``'s arithmetic without its per-call overhead)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def fit_cylinder_ls(
     points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -192,9 +197,9 @@ def fit_cylinder_ls(
     t = axis0 / np.linalg.norm(axis0)
     q = points.mean(axis=0)
     for _ in range(iterations):
-        e1 = np.cross(t, [1.0, 0.0, 0.0] if abs(t[0]) < 0.9 else [0.0, 0.0, 1.0])
+        e1 = _cross(t, (1.0, 0.0, 0.0) if abs(t[0]) < 0.9 else (0.0, 0.0, 1.0))
         e1 /= np.linalg.norm(e1)
-        e2 = np.cross(t, e1)
+        e2 = _cross(t, e1)
         w = points - q
         s = w @ t
         perp = w - s[:, None] * t
@@ -202,7 +207,8 @@ def fit_cylinder_ls(
         nrm = perp / rho[:, None]
         res = rho - radius
         # derivatives of rho w.r.t. q moves (e1, e2) and t tilts (toward e1, e2, scaled by s)
-        J = np.stack([-(nrm @ e1), -(nrm @ e2), -(nrm @ e1) * s, -(nrm @ e2) * s], -1)
+        n1, n2 = -(nrm @ e1), -(nrm @ e2)
+        J = np.stack([n1, n2, n1 * s, n2 * s], -1)
         step, *_ = np.linalg.lstsq(J, -res, rcond=None)
         q = q + step[0] * e1 + step[1] * e2
         t = t + step[2] * e1 + step[3] * e2

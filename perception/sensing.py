@@ -38,6 +38,7 @@ import numpy as np
 from scipy import ndimage
 
 from .camera import Camera
+from .distance import band_signed_distance
 from .observation import Frames, Observation, View
 
 SENSING_STREAM = 0x5E45  # second entropy word of the profile's random stream
@@ -172,6 +173,23 @@ def signed_distance(mask: np.ndarray) -> np.ndarray:
     return np.where(mask, -inside, outside)
 
 
+def _decision_band(
+    shape: tuple[int, int], offsets: dict[int, Any], shifts: dict[int, np.ndarray] | None
+) -> int | None:
+    """Band (px) beyond which clipping the signed distances cannot change :func:`displace_boundaries`.
+
+    A class can take a pixel only where its shifted, offset signed distance is negative, and it can
+    lose its own pixel only to a class that is that close. With M the largest offset and S the largest
+    shift, a pixel farther than M + 2 S + 2√2 (bilinear stencil on both sides) from every boundary
+    keeps its decision whatever the far values are, so distances beyond that band need not be exact.
+    ``None``: the band would cover the image, compute everything.
+    """
+    m = max((float(np.max(np.abs(v))) for v in offsets.values()), default=0.0)
+    s = max((float(np.hypot(*v)) for v in (shifts or {}).values()), default=0.0)
+    band = int(math.ceil(m + 2.0 * s + 4.0))
+    return band if np.isfinite(m + s) and band < max(shape) else None
+
+
 def displace_boundaries(
     labels: np.ndarray, offsets: dict[int, Any], shifts: dict[int, np.ndarray] | None = None
 ) -> np.ndarray:
@@ -183,11 +201,12 @@ def displace_boundaries(
     """
     best = np.zeros(labels.shape)
     out = np.zeros_like(labels)
+    band = _decision_band(labels.shape, offsets, shifts)
     for k in range(1, N_CLASSES):
         mask = labels == k
         if not mask.any():
             continue
-        sdf = signed_distance(mask)
+        sdf = band_signed_distance(mask, band) if band and not mask.all() else signed_distance(mask)
         s = None if shifts is None else shifts.get(k)
         if s is not None and np.any(s != 0):
             big = 4.0 * max(labels.shape)
@@ -214,14 +233,23 @@ class MaskBoundaryError:
     sigma_px: float = 1.0
     corr_px: float = 3.0
 
-    def fields(self, shape: tuple[int, int], rng: np.random.Generator) -> dict[int, np.ndarray]:
-        """One displacement field (px) per class for an image of ``shape``."""
+    def fields(
+        self, shape: tuple[int, int], rng: np.random.Generator, classes: Any = None
+    ) -> dict[int, np.ndarray]:
+        """One displacement field (px) per class for an image of ``shape``.
+
+        The white noise of every class is drawn (the stream does not depend on what is in view); only
+        the fields of ``classes`` (default: all) are filtered and returned.
+        """
         scale = shape[1] / REFERENCE_RESOLUTION
         corr = max(self.corr_px * scale, 1e-6)
         norm = 2.0 * math.sqrt(math.pi) * corr  # unit variance of Gaussian-filtered 2-D white noise
+        noise = {k: rng.standard_normal(shape) for k in range(1, N_CLASSES)}
+        wanted = noise.keys() if classes is None else set(classes)
         return {
-            k: self.sigma_px * scale * norm * ndimage.gaussian_filter(rng.standard_normal(shape), corr, mode="wrap")
-            for k in range(1, N_CLASSES)
+            k: self.sigma_px * scale * norm * ndimage.gaussian_filter(w, corr, mode="wrap")
+            for k, w in noise.items()
+            if k in wanted
         }
 
 
@@ -335,7 +363,8 @@ class SensedSegmenter:
         p, rng = self.profile, self.rng
         labels, depth = view.labels, view.depth
         if p.boundary is not None or p.drift is not None:
-            offsets = p.boundary.fields(labels.shape, rng) if p.boundary is not None else {}
+            present = np.flatnonzero(np.bincount(labels.ravel(), minlength=N_CLASSES))
+            offsets = p.boundary.fields(labels.shape, rng, present) if p.boundary is not None else {}
             shifts = p.drift.step(name, labels.shape[1], rng) if p.drift is not None else None
             labels = displace_boundaries(labels, offsets, shifts).astype(view.labels.dtype)
         if p.depth is not None and name in p.depth:

@@ -1,4 +1,6 @@
-"""``rodforesight bench physics``: time one 50 ms control, free and in hole contact, on any backend.
+"""``rodforesight bench physics|decision|perception``: the wall time of a control's three costs.
+
+``physics`` times one 50 ms control, free and in hole contact, on any backend.
 
 Works through the RodBackend interface alone (reset / step / step_batch), so every registered backend
 is measured the same way. Each figure is the median of ``--repeats`` timed runs of the same committed
@@ -10,7 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 
-from rodforesight.core.cli.arguments import nonneg_int, positive_int
+from rodforesight.core.cli.arguments import (
+    add_case_args,
+    add_config_args,
+    cases_from_args,
+    config_from_args,
+    nonneg_int,
+    positive_int,
+)
 from rodforesight.core.physics.benchmark import (
     bench_backend,
 )
@@ -45,12 +54,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "training hook to time inside the decision (8 chunks x 16 actions; empty: none)")
     d.add_argument("--json", action="store_true", help="print the same figures as JSON")
     d.set_defaults(func=run_decision)
-
-
-
-
-
-
+    v = s.add_parser("perception", help="wall time per frame of rendering, sensing + segmentation and the "
+                     "geometry estimate, per sensing profile")
+    add_config_args(v)
+    add_case_args(v)
+    v.add_argument("--limit", type=positive_int, default=10, help="first N cases (10); two frames each")
+    v.add_argument("--repeats", type=positive_int, default=5, help="consecutive frames per sample (median reported)")
+    v.add_argument("--sensing", nargs="+", default=["clean", "realistic"], help="sensing profiles (clean realistic)")
+    v.add_argument("--json", action="store_true", help="print the same figures as JSON")
+    v.set_defaults(func=run_perception)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,4 +156,25 @@ def run_decision(args: argparse.Namespace) -> int:
         for r in wm_rows:
             print(f"{r['world_model']:<14}{r['parameters'] / 1e6:>12.2f}{r['threads']:>9}{r['predict_ms']:>12.2f}"
                   f"{r['min_ms']:>9.2f}")
+    return 0
+
+
+def run_perception(args: argparse.Namespace) -> int:
+    """Per-frame perception cost (render, sense + segment, estimate) per sensing profile, as a table."""
+    from rodforesight.core.evaluation.perception import bench_perception
+    from rodforesight.core.learning.benchmark import load_average
+
+    cfg = config_from_args(args)
+    cases = cases_from_args(args)[: args.limit]
+    rows = bench_perception(cfg, cases, args.repeats, args.sensing)
+    load = load_average()
+    if args.json:
+        print(json.dumps({"load_average": load, "resolution": cfg.perception.resolution, "results": rows}, indent=1))
+        return 0
+    print(f"one frame = both views at {cfg.perception.resolution} px, segmenter {cfg.segmenter.type!r}; "
+          f"median of {rows[0]['frames']} frames; load average {load}")
+    print(f"{'sensing':<12}{'render ms':>11}{'segment ms':>12}{'estimate ms':>13}{'total ms':>10}{'frames/s':>10}")
+    for r in rows:
+        print(f"{r['sensing']:<12}{r['render_ms']:>11.2f}{r['segment_ms']:>12.2f}{r['estimate_ms']:>13.2f}"
+              f"{r['total_ms']:>10.2f}{r['frames_per_s']:>10.1f}")
     return 0

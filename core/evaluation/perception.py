@@ -143,3 +143,63 @@ def perception_report(
         }
     report["wall_s"] = time.perf_counter() - t0
     return report
+
+
+def bench_perception(
+    cfg: Any, cases: list, repeats: int = 5, sensing: list[str] | None = None, registry: Any = None
+) -> list[dict]:
+    """Median wall time (ms) of each perception stage per frame, per sensing profile.
+
+    Stages as a control runs them: render both views, sense and segment them (the configured
+    segmenter inside the profile), estimate g. Frames: each case's initial pose and one hand-off
+    sample (straight rods), each processed ``repeats`` times as consecutive frames of one episode.
+    The first pass is a warm-up (compiled kernels load), left out of the medians.
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats={repeats} must be >= 1")
+    if not cases:
+        raise ValueError("bench_perception needs at least one case")
+    reg = registry or get_registry()
+    rng = np.random.default_rng(cfg.seed)
+    samples = [(c, g) for c in cases for g in (c.initial_g, handoff_sample(rng))]
+    rows = []
+    for profile in list(sensing or [cfg.perception.sensing]):
+        inner = reg.create_from("perception", cfg.segmenter, slot="segmenter")
+        seg = reg.create("perception", "sensed", inner, profile=profile)
+        parts: dict[tuple, tuple] = {}
+        times: dict[str, list[float]] = {"render": [], "segment": [], "estimate": []}
+        for warm in (True, False):
+            for case, g in samples:
+                task = case_task(cfg.task, case)
+                if case.diameter_mm not in parts:
+                    parts[case.diameter_mm] = (
+                        reg.create_from("perception", cfg.perception.renderer, slot="perception.renderer", task=task,
+                                        resolution=cfg.perception.resolution),
+                        reg.create_from("perception", cfg.perception.estimator, slot="perception.estimator",
+                                        task=task),
+                    )
+                renderer, estimator = parts[case.diameter_mm]
+                geometry = straight_geometry(task, case, g)
+                seg.reset(case.seed)
+                for _ in range(1 if warm else repeats):
+                    t0 = time.perf_counter()
+                    frames = renderer.render(geometry, case.hole_offset_mm)
+                    t1 = time.perf_counter()
+                    obs = seg.segment(frames)
+                    t2 = time.perf_counter()
+                    estimator.estimate(obs, rod_diameter_mm=case.diameter_mm, grasp=case.grasp)
+                    t3 = time.perf_counter()
+                    if not warm:
+                        times["render"].append(t1 - t0)
+                        times["segment"].append(t2 - t1)
+                        times["estimate"].append(t3 - t2)
+        med = {k: 1e3 * float(np.median(v)) for k, v in times.items()}
+        total = [sum(x) for x in zip(*times.values(), strict=True)]
+        rows.append({
+            "sensing": profile,
+            "frames": len(total),
+            **{f"{k}_ms": v for k, v in med.items()},
+            "total_ms": 1e3 * float(np.median(total)),
+            "frames_per_s": 1.0 / float(np.median(total)),
+        })
+    return rows

@@ -135,3 +135,18 @@ def test_perception_check_json(tmp_path, capsys):
     assert rows["clean", "oracle", "handoff"]["radial_mm"]["median"] < 1.0
     assert rows["realistic", "oracle", "handoff"]["radial_mm"]["median"] < 2.0
     assert (tmp_path / "pc" / "report.json").exists() and (tmp_path / "pc" / "config.json").exists()
+
+
+def test_bench_perception_times_every_stage_per_profile(capsys):
+    assert main(["bench", "perception", "--limit", "1", "--repeats", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = {r["sensing"]: r for r in out["results"]}
+    assert set(rows) == {"clean", "realistic"}
+    for r in rows.values():
+        assert r["frames"] == 4  # one case, two samples, two repeats
+        parts = r["render_ms"] + r["segment_ms"] + r["estimate_ms"]
+        assert all(r[k] > 0 for k in ("render_ms", "segment_ms", "estimate_ms"))
+        assert r["total_ms"] == pytest.approx(parts, rel=0.5)
+        assert r["frames_per_s"] == pytest.approx(1e3 / r["total_ms"])
+    # the realistic profile corrupts masks and depth on top of the same segmenter: it cannot be free
+    assert rows["realistic"]["segment_ms"] > rows["clean"]["segment_ms"]
