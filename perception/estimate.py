@@ -218,6 +218,30 @@ def fit_cylinder_ls(
     return q, t
 
 
+def _piece_window(camera, q: np.ndarray, t: np.ndarray, radius: float, s0: float, s1: float) -> np.ndarray:
+    """Pixels whose rays can meet the cylinder piece between axial positions s0 and s1 (a superset).
+
+    The piece lies in the box [s0, s1] × [-r, r]² of the axis frame; with the box in front of the camera
+    its image lies inside the bounding rectangle of its eight projected corners (one pixel of margin).
+    Any other pixel's ray misses the piece, so leaving it out cannot change the bound.
+    """
+    shape = camera.shape
+    e1 = _cross(t, (1.0, 0.0, 0.0) if abs(t[0]) < 0.9 else (0.0, 0.0, 1.0))
+    e1 /= np.linalg.norm(e1)
+    e2 = _cross(t, e1)
+    corners = np.array([q + a * t + b * radius * e1 + c * radius * e2
+                        for a in (s0, s1) for b in (-1.0, 1.0) for c in (-1.0, 1.0)])
+    uv, z = camera.project(corners)
+    window = np.zeros(shape, bool)
+    if not np.all(z > 1e-6):
+        window[:] = True  # the piece reaches behind the camera: no bounding rectangle
+        return window
+    c0, r0 = np.floor(uv.min(axis=0) - 1.5).astype(int)
+    c1, r1 = np.ceil(uv.max(axis=0) + 1.5).astype(int)
+    window[max(r0, 0) : max(min(r1, shape[0]), 0), max(c0, 0) : max(min(c1, shape[1]), 0)] = True
+    return window
+
+
 def tip_upper_bound(
     views: list[View],
     rod_masks: list[np.ndarray],
@@ -237,7 +261,7 @@ def tip_upper_bound(
     best = np.inf
     for v, m in zip(views, rod_masks, strict=True):
         origin, dirs = v.camera.rays()
-        sel = ~m
+        sel = ~m & _piece_window(v.camera, q, t, radius, lower, lower + window_mm)
         d = dirs[sel]
         obs = v.depth[sel].astype(float)
         w = origin - q

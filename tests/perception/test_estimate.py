@@ -147,3 +147,29 @@ def test_estimates_track_a_cosserat_rollout_through_the_env():
         d = e.g - info["g"]
         worst = np.maximum(worst, [np.hypot(d[0], d[1]), abs(d[2]), np.hypot(d[3], d[4])])
     assert worst[0] < 0.6 and worst[1] < 1.0 and worst[2] < 0.5, worst
+
+
+def test_tip_bound_window_leaves_every_estimate_unchanged(monkeypatch):
+    """The image window of the tip bound only skips rays that cannot meet the cylinder piece."""
+    from rodforesight.perception import estimate as module
+    from rodforesight.perception.sensing import SensedSegmenter
+
+    rng = np.random.default_rng(4)
+    renderer, est = RayCastRenderer(TASK, 128), GeometryEstimator(TASK)
+    seg = SensedSegmenter(NoisySegmenter(), "realistic")
+    windowed, full, narrowed = [], [], 0
+    for case in CASES[:8]:
+        for g in (case.initial_g, handoff_g(rng)):
+            f = renderer.render(straight_geometry(TASK, g, case.grasp), case.hole_offset_mm)
+            seg.reset(case.seed)
+            obs = seg.segment(f)
+            windowed.append(est.estimate(obs, grasp=case.grasp).g)
+            e = est.estimate(obs, grasp=case.grasp)
+            if e.valid:
+                w = module._piece_window(obs.side.camera, e.tip - 20 * e.rod_axis, e.rod_axis, 2.0, 15.0, 25.0)
+                narrowed += int(w.mean() < 0.5)
+            with monkeypatch.context() as m:
+                m.setattr(module, "_piece_window", lambda camera, *a: np.ones(camera.shape, bool))
+                full.append(est.estimate(obs, grasp=case.grasp).g)
+    np.testing.assert_array_equal(np.array(windowed), np.array(full))
+    assert narrowed >= 8  # the window really leaves most of the image out
