@@ -93,10 +93,21 @@ def jitter_boundary(labels: np.ndarray, prob: float, rng: np.random.Generator) -
 
 def components(labels: np.ndarray) -> list[tuple[int, np.ndarray]]:
     """(class, boolean mask) of every 4-connected component of each non-background class."""
+    return [(c, lab == k) for c, lab, k, _ in component_table(labels)]
+
+
+def component_table(labels: np.ndarray) -> list[tuple[int, np.ndarray, int, int]]:
+    """(class, label image, component index, pixel count) of every component, in :func:`components`' order.
+
+    The masks are left to the caller (``lab == k``), so code that needs only a few of them does not
+    build one full-size image per component.
+    """
     out = []
     for c in range(1, N_CLASSES):
         lab, n = ndimage.label(labels == c)
-        out.extend((c, lab == k) for k in range(1, n + 1))
+        if n:
+            sizes = np.bincount(lab.ravel(), minlength=n + 1)
+            out.extend((c, lab, k, int(sizes[k])) for k in range(1, n + 1))
     return out
 
 
@@ -133,9 +144,9 @@ class NoisySegmenter:
         flip = cfg.boundary_flip_prob
         out = jitter_boundary(labels, flip, rng) if flip else labels.copy()
         if cfg.blob_miss_prob:
-            for _c, m in components(out):
-                if m.sum() <= cfg.small_blob_px and rng.random() < cfg.blob_miss_prob:
-                    out[m] = 0
+            for _c, lab, k, size in component_table(out):
+                if size <= cfg.small_blob_px and rng.random() < cfg.blob_miss_prob:
+                    out[lab == k] = 0
                     self.stats["missed"] += 1
         h, w = out.shape
         for _ in range(rng.poisson(cfg.blob_add_rate)):
@@ -145,10 +156,10 @@ class NoisySegmenter:
             out[(ii - ci) ** 2 + (jj - cj) ** 2 <= r * r] = int(rng.integers(1, N_CLASSES))
             self.stats["added"] += 1
         if cfg.swap_prob and rng.random() < cfg.swap_prob:
-            comps = components(out)
+            comps = component_table(out)
             if comps:
-                c, m = comps[int(rng.integers(len(comps)))]
-                out[m] = int(rng.choice([k for k in range(1, N_CLASSES) if k != c]))
+                c, lab, k, _ = comps[int(rng.integers(len(comps)))]
+                out[lab == k] = int(rng.choice([j for j in range(1, N_CLASSES) if j != c]))
                 self.stats["swapped"] += 1
         return out
 
@@ -170,10 +181,12 @@ class NoisySegmenter:
             return labels
         out = labels.copy()
         grown = ndimage.binary_dilation(prev > 0, iterations=2)
-        for _c, m in components(labels):
-            if not np.any(m & grown) and m.sum() < cfg.min_new_px:
-                out[m] = 0
-                self.stats["dropped"] += 1
+        for _c, lab, k, size in component_table(labels):
+            if size < cfg.min_new_px:
+                m = lab == k
+                if not np.any(m & grown):
+                    out[m] = 0
+                    self.stats["dropped"] += 1
         for k in range(1, N_CLASSES):
             was = prev == k
             before = int(was.sum())
