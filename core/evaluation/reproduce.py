@@ -329,7 +329,7 @@ def plot_rows(doc: dict[str, Any], path: Path) -> None:
     if not rows:
         return
     names = [v for v in CONTROLLERS if any(v in r["variants"] for _, r in rows)]
-    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(rows), 3.6))
+    fig, ax = plt.subplots(figsize=(3.2 + 1.4 * len(rows), 3.6))
     width = 0.8 / max(1, len(names))
     for j, v in enumerate(names):
         xs = [i + (j - (len(names) - 1) / 2) * width for i in range(len(rows))]
@@ -342,7 +342,7 @@ def plot_rows(doc: dict[str, Any], path: Path) -> None:
     ax.set_ylabel("overall success (%)")
     ax.set_ylim(0, 105)
     ax.set_title("ours (bars) and the paper (black marks)")
-    ax.legend(fontsize=7, ncol=3, loc="lower left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside the bars
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
