@@ -186,6 +186,13 @@ def _cross(a, b) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _normal_basis(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors normal to the unit axis ``t`` and to each other."""
+    e1 = _cross(t, (1.0, 0.0, 0.0) if abs(t[0]) < 0.9 else (0.0, 0.0, 1.0))
+    e1 /= np.linalg.norm(e1)
+    return e1, _cross(t, e1)
+
+
 def fit_cylinder_ls(
     points: np.ndarray, radius: float, axis0: np.ndarray, iterations: int = 8
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -197,9 +204,7 @@ def fit_cylinder_ls(
     t = axis0 / np.linalg.norm(axis0)
     q = points.mean(axis=0)
     for _ in range(iterations):
-        e1 = _cross(t, (1.0, 0.0, 0.0) if abs(t[0]) < 0.9 else (0.0, 0.0, 1.0))
-        e1 /= np.linalg.norm(e1)
-        e2 = _cross(t, e1)
+        e1, e2 = _normal_basis(t)
         w = points - q
         s = w @ t
         perp = w - s[:, None] * t
@@ -226,9 +231,7 @@ def _piece_window(camera, q: np.ndarray, t: np.ndarray, radius: float, s0: float
     Any other pixel's ray misses the piece, so leaving it out cannot change the bound.
     """
     shape = camera.shape
-    e1 = _cross(t, (1.0, 0.0, 0.0) if abs(t[0]) < 0.9 else (0.0, 0.0, 1.0))
-    e1 /= np.linalg.norm(e1)
-    e2 = _cross(t, e1)
+    e1, e2 = _normal_basis(t)
     corners = np.array([q + a * t + b * radius * e1 + c * radius * e2
                         for a in (s0, s1) for b in (-1.0, 1.0) for c in (-1.0, 1.0)])
     uv, z = camera.project(corners)

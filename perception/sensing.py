@@ -180,8 +180,8 @@ def _decision_band(
 
     A class can take a pixel only where its shifted, offset signed distance is negative, and it can
     lose its own pixel only to a class that is that close. With M the largest offset and S the largest
-    shift, a pixel farther than M + 2 S + 2√2 (bilinear stencil on both sides) from every boundary
-    keeps its decision whatever the far values are, so distances beyond that band need not be exact.
+    shift, a pixel farther than M + 2 S + 2√2 + 0.5 (bilinear stencil on both sides, half-pixel boundary)
+    from every boundary keeps its decision whatever the far values are; the band is ceil(M + 2 S + 4).
     ``None``: the band would cover the image, compute everything.
     """
     m = max((float(np.max(np.abs(v))) for v in offsets.values()), default=0.0)

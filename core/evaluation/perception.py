@@ -41,6 +41,15 @@ def error_stats(errors: np.ndarray) -> dict:
     return out
 
 
+def _parts(reg: Any, cfg: Any, task: Any, resolution: int) -> tuple[Any, Any]:
+    """The configured renderer (at ``resolution``) and geometry estimator for ``task``."""
+    return (
+        reg.create_from("perception", cfg.perception.renderer, slot="perception.renderer", task=task,
+                        resolution=resolution),
+        reg.create_from("perception", cfg.perception.estimator, slot="perception.estimator", task=task),
+    )
+
+
 def perception_report(
     cfg: Any,
     cases: list,
@@ -94,12 +103,7 @@ def perception_report(
                         task = case_task(cfg.task, case)
                         key = case.diameter_mm
                         if key not in renderers:
-                            renderers[key] = (
-                                reg.create_from("perception", cfg.perception.renderer, slot="perception.renderer",
-                                                task=task, resolution=res),
-                                reg.create_from("perception", cfg.perception.estimator, slot="perception.estimator",
-                                                task=task),
-                            )
+                            renderers[key] = _parts(reg, cfg, task, res)
                         renderer, estimator = renderers[key]
                         geometry = straight_geometry(task, case, g)
                         t_render = time.perf_counter()
@@ -166,18 +170,13 @@ def bench_perception(
     for profile in list(sensing or [cfg.perception.sensing]):
         inner = reg.create_from("perception", cfg.segmenter, slot="segmenter")
         seg = reg.create("perception", "sensed", inner, profile=profile)
-        parts: dict[tuple, tuple] = {}
+        parts: dict[float, tuple] = {}
         times: dict[str, list[float]] = {"render": [], "segment": [], "estimate": []}
         for warm in (True, False):
             for case, g in samples:
                 task = case_task(cfg.task, case)
                 if case.diameter_mm not in parts:
-                    parts[case.diameter_mm] = (
-                        reg.create_from("perception", cfg.perception.renderer, slot="perception.renderer", task=task,
-                                        resolution=cfg.perception.resolution),
-                        reg.create_from("perception", cfg.perception.estimator, slot="perception.estimator",
-                                        task=task),
-                    )
+                    parts[case.diameter_mm] = _parts(reg, cfg, task, cfg.perception.resolution)
                 renderer, estimator = parts[case.diameter_mm]
                 geometry = straight_geometry(task, case, g)
                 seg.reset(case.seed)

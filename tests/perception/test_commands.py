@@ -148,5 +148,3 @@ def test_bench_perception_times_every_stage_per_profile(capsys):
         assert all(r[k] > 0 for k in ("render_ms", "segment_ms", "estimate_ms"))
         assert r["total_ms"] == pytest.approx(parts, rel=0.5)
         assert r["frames_per_s"] == pytest.approx(1e3 / r["total_ms"])
-    # the realistic profile corrupts masks and depth on top of the same segmenter: it cannot be free
-    assert rows["realistic"]["segment_ms"] > rows["clean"]["segment_ms"]

@@ -163,8 +163,8 @@ def test_tip_bound_window_leaves_every_estimate_unchanged(monkeypatch):
             f = renderer.render(straight_geometry(TASK, g, case.grasp), case.hole_offset_mm)
             seg.reset(case.seed)
             obs = seg.segment(f)
-            windowed.append(est.estimate(obs, grasp=case.grasp).g)
             e = est.estimate(obs, grasp=case.grasp)
+            windowed.append(e.g)
             if e.valid:
                 w = module._piece_window(obs.side.camera, e.tip - 20 * e.rod_axis, e.rod_axis, 2.0, 15.0, 25.0)
                 narrowed += int(w.mean() < 0.5)
