@@ -55,6 +55,9 @@ class ExudynOptions:
     midpoints: bool = True  # contact points at element midpoints as well as nodes
     max_penetration_mm: float = 0.5
     beam_damping: float = 1e-4  # stiffness-proportional section damping (s)
+    # Modified Newton (the fast default) stalls above the tolerance in some tight contact states; full
+    # Newton reaches it there at ~5x the cost, so a failed control is solved again with it once.
+    full_newton_retry: bool = True
     require: tuple[str, ...] = ()  # capabilities the run needs; a missing one raises CapabilityError
 
     def __post_init__(self) -> None:
@@ -452,10 +455,27 @@ class ExudynBackend(RodBackend):
         q = m.straight_coordinates(c, pose.rotation)
         return ExudynState(0.0, key, q, np.zeros_like(q), c, pose.rotation.copy(), {"case": case.id})
 
-    def step(self, state: ExudynState, action: np.ndarray, dt: float = 0.05) -> tuple[ExudynState, StepInfo]:
-        """One control interval with generalized-alpha; a failed solve returns the input state."""
+    @staticmethod
+    def _solve(m: _Model, sim: Any, *, full_newton: bool) -> tuple[bool, str | None]:
+        """One generalized-alpha solve of the loaded control interval: (converged, why not)."""
         import exudyn as exu
 
+        sim.timeIntegration.newton.useModifiedNewton = not full_newton
+        method = "full Newton" if full_newton else "modified Newton"
+        exu.config.printToConsole = False
+        try:
+            if m.mbs.SolveDynamic(sim, solverType=exu.DynamicSolverType.GeneralizedAlpha, showHints=False,
+                                  showCausingItems=False):
+                return True, None
+            return False, f"exudyn: {method} did not converge at the minimum step h/64"
+        except Exception as exc:  # SolverError: Newton failed at the minimum step size
+            return False, f"{_short_reason(exc)} ({method} at the minimum step h/64)"
+        finally:
+            exu.config.printToConsole = True
+            sim.timeIntegration.newton.useModifiedNewton = True
+
+    def step(self, state: ExudynState, action: np.ndarray, dt: float = 0.05) -> tuple[ExudynState, StepInfo]:
+        """One control interval with generalized-alpha; a failed solve returns the input state."""
         from rodforesight.core.geometry import rotvec_to_matrix
 
         a = np.asarray(action, dtype=float)
@@ -479,21 +499,14 @@ class ExudynBackend(RodBackend):
         sim.timeIntegration.endTime = state.time + dt
         sim.timeIntegration.numberOfSteps = steps
         t0 = time.perf_counter()
-        exu.config.printToConsole = False
-        try:
-            ok = bool(
-                m.mbs.SolveDynamic(
-                    sim,
-                    solverType=exu.DynamicSolverType.GeneralizedAlpha,
-                    showHints=False,
-                    showCausingItems=False,
-                )
-            )
-            reason = None if ok else "exudyn: Newton did not converge (step size reduced to its minimum)"
-        except Exception as exc:  # Exudyn raises SolverError on nonconvergence
-            ok, reason = False, _short_reason(exc)
-        finally:
-            exu.config.printToConsole = True
+        ok, reason = self._solve(m, sim, full_newton=False)
+        attempts = 1
+        if not ok and self.options.full_newton_retry:
+            m.load(state.q, state.v)
+            m.update_edge_contacts(state.q)
+            m.max_pen[0] = 0.0
+            ok, reason = self._solve(m, sim, full_newton=True)
+            attempts = 2
         q, v = m.read()
         if ok and not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             ok, reason = False, "exudyn: non-finite coordinates"
@@ -508,7 +521,7 @@ class ExudynBackend(RodBackend):
                 ),
             )
         if not ok:
-            return state, StepInfo(False, substeps=steps, reason=reason)
+            return state, StepInfo(False, substeps=steps, reason=reason, extras={"solver_attempts": attempts})
         force, count, gmin = np.zeros(3), 0, math.inf
         pts, vels = m.contact_points(q, v)
         pos = m.positions(q)
@@ -533,6 +546,7 @@ class ExudynBackend(RodBackend):
                 "max_penetration_mm": pen_mm,
                 "max_trial_penetration_mm": trial_pen_mm,
                 "wall_s": time.perf_counter() - t0,
+                "solver_attempts": attempts,
                 "max_bending_strain": strain,
                 "beyond_yield": strain > m.material.yield_strain,
             },

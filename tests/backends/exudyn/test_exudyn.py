@@ -100,3 +100,31 @@ def test_a_run_requiring_plasticity_gets_capability_error():
         ExudynBackend(require=["barrier_contact"])
     with pytest.raises(ValueError, match="exudyn.require"):
         ExudynOptions(require=("elasticity",))
+
+
+def _stalled_contact_step():
+    """A committed state in tight bore contact (carbon-epoxy rod, 6.65 s into a learned-controller run) and
+    the control that modified Newton cannot solve to the tolerance, even at the minimum step."""
+    from pathlib import Path
+
+    from rodforesight.backends.exudyn.backend import ExudynState, ModelKey
+
+    d = np.load(Path(__file__).parent / "data" / "stalled_contact_step.npz")
+    key = ModelKey(str(d["material"]), float(d["diameter_mm"]), int(d["grasp"]))
+    state = ExudynState(float(d["time"]), key, d["q"], d["v"], d["gripper_position_mm"], d["gripper_rotation"])
+    return state, d["action"], float(d["dt"])
+
+
+def test_a_control_modified_newton_cannot_solve_is_solved_by_full_newton():
+    state, action, dt = _stalled_contact_step()
+    _, failed = ExudynBackend(full_newton_retry=False).step(state, action, dt)
+    assert not failed.converged
+    assert "modified Newton at the minimum step" in failed.reason
+    new, info = ExudynBackend().step(state, action, dt)
+    assert info.converged, info.reason
+    assert info.extras["solver_attempts"] == 2
+    assert np.all(np.isfinite(new.q)) and np.all(np.isfinite(new.v))
+    # still in contact with the bore, penetrating far less than the penalty's 5 µm onset scale times ten
+    assert info.contact_count > 0
+    assert 0.0 < info.extras["max_penetration_mm"] < 0.05
+    assert np.allclose(new.gripper_position_mm, state.gripper_position_mm + action[:3])
