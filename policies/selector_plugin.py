@@ -11,6 +11,9 @@ SELECTORS: list[PluginSpec] = [
     PluginSpec("disagreement", "rodforesight.policies.selectors:DisagreementSelector",
                "the paper's rule on mean + kappa * std of a world-model ensemble's predictions",
                options="rodforesight.policies.selectors:DisagreementSelectorOptions", role="selector"),
+    PluginSpec("margin", "rodforesight.policies.selectors:MarginSelector",
+               "the first proposal unless the paper's choice is predicted better by a margin (tilt, radial)",
+               options="rodforesight.policies.selectors:MarginSelectorOptions", role="selector"),
 ]
 
 
