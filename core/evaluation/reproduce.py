@@ -34,9 +34,10 @@ from rodforesight.core.evaluation.paired import (
 from rodforesight.core.registry import get_registry
 
 # The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
-# and the disagreement selector, with the Transformer world-model plugin when it is installed, and with
-# the rigid-lever kinematics (a reference world model on the perception estimate) selecting instead.
-LEARNED = ("no-wm", "gru", "gru-ensemble", "transformer", "rigid-lever")
+# and the disagreement selector, with the GRU and the margin selector (leave the first proposal only for
+# a predicted gain beyond the model's error), with the Transformer world-model plugin when it is
+# installed, and with the rigid-lever kinematics (a reference world model on the perception estimate).
+LEARNED = ("no-wm", "gru", "gru-ensemble", "gru-margin", "transformer", "rigid-lever")
 REFERENCES = ("straight", "expert")
 # The paper's direct baselines: one policy from the initial pose all the way in (full-task demonstrations).
 ONE_STAGE = ("one-stage-diffusion", "one-stage-bc")
@@ -65,7 +66,7 @@ ROWS: tuple[Row, ...] = (
         paper={"one-stage-bc": 0.0, "one-stage-diffusion": 1.1, "no-wm": 88.9, "gru": 96.7, "transformer": 93.3},
         target={"gru": 97.0}),
     Row("id90-hemisphere", "90 in-distribution, hemispherical rod end", "in_distribution.json",
-        (*REFERENCES, "no-wm", "gru"), paper={"no-wm": 88.9, "gru": 96.7},
+        (*REFERENCES, "no-wm", "gru", "gru-margin"), paper={"no-wm": 88.9, "gru": 96.7},
         overrides=('task.rod.end.shape="hemisphere"',),
         note="the paper's contact model is not stated; this row shows how much the conclusions depend on it"),
     Row("id90-degraded", "90 in-distribution, hand-off moved to 1.2 mm / 1.5° (beyond the paper)",
@@ -114,6 +115,7 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict
     ens = {"type": "gru-ensemble", "options": {"threads": threads, **({"checkpoints": list(members)} if members
                                                                         else {})}}
     out["gru-ensemble"] = Stage2Variant("gru-ensemble", policy, ens, {"type": "disagreement", "options": {}})
+    out["gru-margin"] = Stage2Variant("gru-margin", policy, gru, {"type": "margin", "options": {}})
     one = {"type": "diffusion-one-stage", "options": {"threads": threads, **_ckpt(weights.get("one_stage"))}}
     out["one-stage-diffusion"] = Stage2Variant("one-stage-diffusion", one)
     if "transformer-bc" in reg.names("policies"):

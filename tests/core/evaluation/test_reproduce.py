@@ -22,6 +22,7 @@ def test_rows_are_declared_with_references_and_the_papers_numbers():
     available = controllers("compact", {})
     assert available["gru"].world_model["type"] == "gru" and available["no-wm"].world_model["type"] == "none"
     assert available["gru-ensemble"].selector == {"type": "disagreement", "options": {}}
+    assert available["gru-margin"].selector == {"type": "margin", "options": {}}
     assert isinstance(controllers("paper", {})["gru"], str)  # the paper profile needs its weights
     assert isinstance(controllers("paper", {})["one-stage-diffusion"], str)
     assert available["one-stage-bc"].stage2["type"] == "transformer-bc"
