@@ -456,10 +456,13 @@ class ExudynBackend(RodBackend):
         return ExudynState(0.0, key, q, np.zeros_like(q), c, pose.rotation.copy(), {"case": case.id})
 
     @staticmethod
-    def _solve(m: _Model, sim: Any, *, full_newton: bool) -> tuple[bool, str | None]:
-        """One generalized-alpha solve of the loaded control interval: (converged, why not)."""
+    def _solve(m: _Model, sim: Any, state: ExudynState, *, full_newton: bool) -> tuple[bool, str | None]:
+        """One generalized-alpha solve of the control interval from ``state``: (converged, why not)."""
         import exudyn as exu
 
+        m.load(state.q, state.v)
+        m.update_edge_contacts(state.q)
+        m.max_pen[0] = 0.0
         sim.timeIntegration.newton.useModifiedNewton = not full_newton
         method = "full Newton" if full_newton else "modified Newton"
         exu.config.printToConsole = False
@@ -490,22 +493,16 @@ class ExudynBackend(RodBackend):
         m.drive_start = m.band_targets(state.gripper_position_mm, state.gripper_rotation)
         m.drive_end = m.band_targets(c1, R1)
         m.drive_t = (state.time, dt)
-        m.load(state.q, state.v)
-        m.update_edge_contacts(state.q)
-        m.max_pen[0] = 0.0
         sim = m.sim
         steps = max(1, int(round(dt / self.options.step_size)))
         sim.timeIntegration.startTime = state.time
         sim.timeIntegration.endTime = state.time + dt
         sim.timeIntegration.numberOfSteps = steps
         t0 = time.perf_counter()
-        ok, reason = self._solve(m, sim, full_newton=False)
+        ok, reason = self._solve(m, sim, state, full_newton=False)
         attempts = 1
         if not ok and self.options.full_newton_retry:
-            m.load(state.q, state.v)
-            m.update_edge_contacts(state.q)
-            m.max_pen[0] = 0.0
-            ok, reason = self._solve(m, sim, full_newton=True)
+            ok, reason = self._solve(m, sim, state, full_newton=True)
             attempts = 2
         q, v = m.read()
         if ok and not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):

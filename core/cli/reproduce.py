@@ -35,6 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--one-stage-weights", help="one-stage diffusion checkpoint (default: the shipped compact one)")
     p.add_argument("--bc-weights", help="Transformer BC plugin checkpoint (default: its shipped one)")
     p.add_argument("--transformer-weights", help="Transformer world-model plugin checkpoint (default: its shipped)")
+    p.add_argument("--diameters-policy-weights",
+                   help="the diameter rows' diffusion policy, trained on 2/4/6 mm (default: the shipped one)")
+    p.add_argument("--diameters-gru-weights",
+                   help="the diameter rows' GRU world model, trained on 2/4/6 mm (default: the shipped one)")
     p.add_argument("--only", action="append", default=[], choices=row_names(), metavar="ROW",
                    help=f"run only this row (repeatable): {', '.join(row_names())}")
     p.add_argument("--variant", action="append", default=[], choices=CONTROLLERS, metavar="NAME",
@@ -50,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
     out = out_dir(args.out)
     weights = {k: v for k, v in {"policy": args.policy_weights, "gru": args.gru_weights,
                                  "gru_replicas": args.gru_replicas, "transformer": args.transformer_weights,
-                                 "one_stage": args.one_stage_weights, "bc": args.bc_weights}.items()
+                                 "one_stage": args.one_stage_weights, "bc": args.bc_weights,
+                                 "diameters_policy": args.diameters_policy_weights,
+                                 "diameters_gru": args.diameters_gru_weights}.items()
                if v}
     write_run_manifest(out, cfg, "reproduce " + " ".join(sys.argv[2:]), profile=args.profile, weights=weights,
                        only=args.only, limit=args.limit)

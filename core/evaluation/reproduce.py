@@ -58,6 +58,7 @@ class Row:
     limit: int | None = None
     degrade: tuple[float, float] = (0.0, 0.0)
     note: str = ""
+    weight_set: str = ""  # a shipped weight set of the learned controllers (compact-SET.safetensors); "": compact
 
 
 ROWS: tuple[Row, ...] = (
@@ -74,10 +75,12 @@ ROWS: tuple[Row, ...] = (
         note="every hand-off is moved to a harder but legal one (Stage 1 tolerances 1.5 mm, 3°)"),
     Row("generalisation", "256 generalisation", "generalisation.json", (*REFERENCES, "no-wm", "gru"),
         paper={"gru": 87.5}, target={"gru": 90.0}),
-    Row("diameter-3", "3 mm rods", "diameter_3mm.json", (*REFERENCES, "no-wm", "gru"), paper={"gru": 68.9},
-        target={"gru": 80.0}, note="the shipped controller was trained on 4 mm rods only (no 2/4/6 mm set yet)"),
-    Row("diameter-5", "5 mm rods", "diameter_5mm.json", (*REFERENCES, "no-wm", "gru"), paper={"gru": 86.7},
-        target={"gru": 92.0}, note="the shipped controller was trained on 4 mm rods only (no 2/4/6 mm set yet)"),
+    Row("diameter-3", "3 mm rods (controller trained on 2, 4 and 6 mm)", "diameter_3mm.json",
+        (*REFERENCES, "no-wm", "gru"), paper={"gru": 68.9}, target={"gru": 80.0}, weight_set="diameters",
+        note="policy and GRU trained on the 2/4/6 mm demonstrations; 3 mm is never seen in training"),
+    Row("diameter-5", "5 mm rods (controller trained on 2, 4 and 6 mm)", "diameter_5mm.json",
+        (*REFERENCES, "no-wm", "gru"), paper={"gru": 86.7}, target={"gru": 92.0}, weight_set="diameters",
+        note="policy and GRU trained on the 2/4/6 mm demonstrations; 5 mm is never seen in training"),
     Row("al6061", "6061-T6 rods, frozen controller", "material_al6061_t6.json", (*REFERENCES, "no-wm", "gru"),
         paper={"gru": 93.3}, target={"gru": 95.0}),
     Row("pa66", "PA66 rods, frozen controller", "material_pa66.json", (*REFERENCES, "no-wm", "gru"),
@@ -99,9 +102,42 @@ def row_names() -> tuple[str, ...]:
     return tuple(r.name for r in ROWS)
 
 
-def controllers(profile: str, weights: dict[str, str], threads: int = 1) -> dict[str, Stage2Variant | str]:
-    """The controllers by label: a variant, or the reason it cannot run (a missing plugin or weights)."""
+def weight_set_paths(weight_set: str) -> dict[str, Path]:
+    """The shipped checkpoints of a named weight set: ``compact-SET.safetensors`` beside the compact weights
+    of the diffusion policy and of the GRU world model (found through the registry)."""
     reg = get_registry()
+    return {key: Path(reg.load(group, name).shipped).with_name(f"compact-{weight_set}.safetensors")
+            for key, group, name in (("policy", "policies", "diffusion"), ("gru", "world_models", "gru"))}
+
+
+def resolve_weight_set(weights: dict[str, str], weight_set: str) -> dict[str, str] | str:
+    """The weights a row with ``weight_set`` runs on: ``SET_policy`` / ``SET_gru`` from ``weights`` (the
+    ``--SET-policy-weights`` flags), else the shipped set; the reason when a checkpoint is missing."""
+    if not weight_set:
+        return weights
+    shipped = weight_set_paths(weight_set)
+    out = dict(weights)
+    for key, path in shipped.items():
+        given = weights.get(f"{weight_set}_{key}")
+        if not given and not path.exists():
+            return (f"no shipped {weight_set!r} weights ({path.name}): train the controller on its data set "
+                    f"(README, Stage 2 learning) and pass --{weight_set}-{key}-weights")
+        out[key] = str(given or path)
+    return out
+
+
+def controllers(profile: str, weights: dict[str, str], threads: int = 1,
+                weight_set: str = "") -> dict[str, Stage2Variant | str]:
+    """The controllers by label: a variant, or the reason it cannot run (a missing plugin or weights).
+
+    ``weight_set`` names the shipped weights of the learned controllers of a row (``""``: the compact ones).
+    """
+    reg = get_registry()
+    resolved = resolve_weight_set(weights, weight_set)
+    if isinstance(resolved, str):
+        missing = {name: resolved for name in LEARNED}
+        return {**controllers(profile, weights, threads), **missing}
+    weights = resolved
     policy = {"type": "diffusion", "options": {"threads": threads, **_ckpt(weights.get("policy"))}}
     gru = {"type": "gru", "options": {"threads": threads, **_ckpt(weights.get("gru"))}}
     out: dict[str, Stage2Variant | str] = {
@@ -157,7 +193,7 @@ def _ckpt(path: str | None) -> dict[str, str]:
 
 def check_weights(profile: str, weights: dict[str, str]) -> None:
     """Refuse to start when the learned controllers have no weights to run."""
-    for key in ("policy", "gru", "one_stage", "bc", "transformer"):
+    for key in ("policy", "gru", "one_stage", "bc", "transformer", "diameters_policy", "diameters_gru"):
         path = weights.get(key)
         if path and not Path(path).exists():
             raise ValueError(f"--{key.replace('_', '-')}-weights {path!r} does not exist")
@@ -191,7 +227,9 @@ def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant |
     report["wall_s_this_run"] = round(time.perf_counter() - t0, 1)
     report["row"] = {"name": row.name, "title": row.title, "cases": row.cases, "n": n, "overrides": row.overrides,
                      "degrade": row.degrade, "paper": row.paper, "target": row.target, "note": row.note,
-                     "not_run": skipped}
+                     "not_run": skipped, "weight_set": row.weight_set or "compact",
+                     "policy_checkpoint": available["no-wm"].stage2["options"].get("checkpoint", "shipped")
+                     if isinstance(available["no-wm"], Stage2Variant) else None}
     (folder / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     (folder / "report.md").write_text(f"# {row.title}\n\n" + paired_markdown(report))
     return report
@@ -240,7 +278,7 @@ def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weig
     bad = [v for v in only_variants if v not in CONTROLLERS]
     if bad:
         raise ValueError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join(CONTROLLERS)}")
-    available = controllers(profile, weights)
+    available = {ws: controllers(profile, weights, weight_set=ws) for ws in {r.weight_set for r in ROWS}}
     out.mkdir(parents=True, exist_ok=True)
     reports: dict[str, Any] = {}
     previous = out / "report.json"
@@ -254,7 +292,7 @@ def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weig
         if only and row.name not in only:
             continue
         log(f"row {row.name}: {row.title}")
-        reports[row.name] = run_row(row, base, available, out, cases_dir=cases_dir, limit=limit,
+        reports[row.name] = run_row(row, base, available[row.weight_set], out, cases_dir=cases_dir, limit=limit,
                                     only_variants=only_variants, progress=progress)
     doc = {"profile": profile, "weights": weights, "rows": reports, "missing_rows": MISSING,
            "wall_s_this_run": round(time.perf_counter() - t0, 1), "versions": versions()}

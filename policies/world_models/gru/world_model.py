@@ -33,6 +33,8 @@ class GRUWorldModel:
     """The paper's GRU world model behind the :class:`~rodforesight.core.policy.WorldModel` interface."""
 
     privileged = False
+    #: weights loaded when the ``checkpoint`` option is empty
+    shipped: Path = SHIPPED
 
     def __init__(self, *, checkpoint: str | None = None, device: str = "cpu", threads: int | None = None,
                  seed: int = 0) -> None:

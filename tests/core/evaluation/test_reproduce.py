@@ -7,7 +7,13 @@ import json
 import pytest
 
 from rodforesight.core.cli.main import main
-from rodforesight.core.evaluation.reproduce import MISSING, ROWS, controllers, reproduce_markdown
+from rodforesight.core.evaluation.reproduce import (
+    MISSING,
+    ROWS,
+    controllers,
+    reproduce_markdown,
+    weight_set_paths,
+)
 
 
 def test_rows_are_declared_with_references_and_the_papers_numbers():
@@ -26,6 +32,23 @@ def test_rows_are_declared_with_references_and_the_papers_numbers():
     assert isinstance(controllers("paper", {})["gru"], str)  # the paper profile needs its weights
     assert isinstance(controllers("paper", {})["one-stage-diffusion"], str)
     assert available["one-stage-bc"].stage2["type"] == "transformer-bc"
+
+
+def test_diameter_rows_run_their_own_weight_set(tmp_path):
+    rows = {r.name: r for r in ROWS}
+    assert rows["diameter-3"].weight_set == rows["diameter-5"].weight_set == "diameters"
+    assert rows["id90"].weight_set == ""
+    paths = weight_set_paths("nothing-shipped")
+    assert {p.name for p in paths.values()} == {"compact-nothing-shipped.safetensors"}
+    missing = controllers("compact", {}, weight_set="nothing-shipped")
+    assert "compact-nothing-shipped.safetensors" in missing["gru"]
+    assert "--nothing-shipped-policy-weights" in missing["no-wm"]
+    assert missing["straight"].stage2["type"] == "straight"  # the references still run
+    given = {"nothing-shipped_policy": str(tmp_path / "p.safetensors"), "nothing-shipped_gru": str(tmp_path / "g")}
+    chosen = controllers("compact", given, weight_set="nothing-shipped")
+    assert chosen["gru"].stage2["options"]["checkpoint"] == given["nothing-shipped_policy"]
+    assert chosen["gru"].world_model["options"]["checkpoint"] == given["nothing-shipped_gru"]
+    assert "checkpoint" not in controllers("compact", {})["gru"].stage2["options"]  # other rows: shipped compact
 
 
 def test_a_two_case_row_runs_resumes_and_reports(tmp_path, capsys):
