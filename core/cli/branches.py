@@ -48,6 +48,11 @@ def run(args) -> int:
 
     demos = _open(args.data)
     meta = demos.meta
+    collected = meta.get("collect") or {}
+    if collected.get("full_task"):
+        raise ValueError(f"--data {args.data!r} is a full-task set (collect --full-task): matched branches "
+                         "replay Stage 2 demonstrations; pass a set collected without --full-task")
+    diameters = collected.get("diameters")  # the diameter study: each trajectory's rod, as collected
     data = dict(meta["config"])
     for assignment in executor_overrides(args):
         apply_override(data, assignment)
@@ -68,7 +73,7 @@ def run(args) -> int:
         if store.has(rec.key):
             continue
         t = demos.trajectory(rec.key)
-        case = demo_case(rec.traj_index, cfg.cases, cfg.seed).to_dict()
+        case = demo_case(rec.traj_index, cfg.cases, cfg.seed, diameters).to_dict()
         jobs.append((rec.key, BranchJob(rec.traj_index, case, cfg.to_dict(), held, policy,
                                         sample_digest(t["frames"], t["actions"]), args.seed)))
     t0 = time.perf_counter()

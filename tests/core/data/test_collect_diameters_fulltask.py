@@ -254,3 +254,25 @@ def test_default_collection_meta_and_hash_unchanged(tmp_path, capsys):
     capsys.readouterr()
     assert main(["collect", "--trajectories", "1", "--diameters", "4", "--out", str(out)]) == 2
     assert "was collected with the default options" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------- matched branches
+def test_branches_replay_each_trajectory_with_its_own_rod(diameter_set, tmp_path, capsys):
+    from rodforesight.policies.diffusion.policy import SHIPPED
+
+    out = tmp_path / "branches"
+    assert main(["branches", "--policy", str(SHIPPED), "--data", str(diameter_set), "--limit", "1",
+                 "--out", str(out)]) == 0
+    (attempt,) = [json.loads(line) for line in (out / "attempts.jsonl").read_text().splitlines()]
+    assert attempt["success"], attempt  # the 2 mm trajectory replays bit-identically on a 2 mm rod
+    assert attempt["case_id"] == "demo-00000-2mm" and attempt["branches"] > 0
+    with DemoStore.open(out / "branches.zarr") as store:
+        assert set(store.view().column("case_id")) == {"demo-00000-2mm"}
+
+
+def test_branches_refuse_a_full_task_set(full_task_set, tmp_path, capsys):
+    from rodforesight.policies.diffusion.policy import SHIPPED
+
+    assert main(["branches", "--policy", str(SHIPPED), "--data", str(full_task_set), "--out",
+                 str(tmp_path / "b")]) == 2
+    assert "is a full-task set" in capsys.readouterr().err
