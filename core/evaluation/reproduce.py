@@ -138,6 +138,10 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1,
         missing = {name: resolved for name in LEARNED}
         return {**controllers(profile, weights, threads), **missing}
     weights = resolved
+    if weight_set:  # the set holds a policy and a GRU only: no replicas, no Transformer of its own
+        foreign = {name: f"the {weight_set!r} weight set has no weights for {name!r}"
+                   for name in ("gru-ensemble", "transformer")}
+        return {**controllers(profile, weights, threads), **foreign}
     policy = {"type": "diffusion", "options": {"threads": threads, **_ckpt(weights.get("policy"))}}
     gru = {"type": "gru", "options": {"threads": threads, **_ckpt(weights.get("gru"))}}
     out: dict[str, Stage2Variant | str] = {

@@ -48,6 +48,7 @@ def test_diameter_rows_run_their_own_weight_set(tmp_path):
     chosen = controllers("compact", given, weight_set="nothing-shipped")
     assert chosen["gru"].stage2["options"]["checkpoint"] == given["nothing-shipped_policy"]
     assert chosen["gru"].world_model["options"]["checkpoint"] == given["nothing-shipped_gru"]
+    assert isinstance(chosen["gru-ensemble"], str) and isinstance(chosen["transformer"], str)  # not in the set
     assert "checkpoint" not in controllers("compact", {})["gru"].stage2["options"]  # other rows: shipped compact
 
 
