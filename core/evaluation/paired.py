@@ -32,6 +32,7 @@ from rodforesight.core.rollout.components import components
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, run_full_task, run_stage1, run_stage2_from_handoff
 from rodforesight.core.task import ONE_STAGE_TASK
+from rodforesight.core.weights import component_weights
 
 
 @dataclass(frozen=True)
@@ -303,9 +304,16 @@ def _inputs_hash(case: InsertionCase, cfg: RunConfig, degrade: tuple[float, floa
 
 
 def _variant_hash(stage1: str, variant: Stage2Variant) -> str:
-    """What one variant's Stage 2 outcome depends on: the hand-off's inputs and the variant."""
+    """What one variant's Stage 2 outcome depends on: the hand-off's inputs, the variant and the content of
+    the weight files its policy and world model load (new weights at the same path run again)."""
     v = {k: x for k, x in asdict(variant).items() if not (k == "selector" and x is None)}
-    return _digest({"stage1": stage1, "variant": v})
+    reg = get_registry()
+    weights = {"policy": component_weights(reg, "policies", variant.stage2),
+               "world_model": component_weights(reg, "world_models", variant.world_model)}
+    doc = {"stage1": stage1, "variant": v}
+    if any(weights.values()):  # a controller without weight files keeps the key it always had
+        doc["weights"] = weights
+    return _digest(doc)
 
 
 def _digest(doc: Any) -> str:

@@ -35,6 +35,8 @@ class TransformerWorldModel:
     """A causal Transformer world model behind the :class:`~rodforesight.core.policy.WorldModel` interface."""
 
     privileged = False
+    #: the default weights (read by ``rodforesight.core.weights`` to key resumable outcomes on them)
+    shipped: Path = SHIPPED
 
     def __init__(self, *, checkpoint: str | None = None, device: str = "cpu", threads: int | None = None,
                  seed: int = 0) -> None:

@@ -61,6 +61,11 @@ class GRUEnsembleWorldModel:
         self.config = self.members[0].config
         self.member_paths = paths
 
+    @staticmethod
+    def weight_files(options: dict[str, Any]) -> tuple[str, ...]:
+        """The member checkpoints an ensemble built with ``options`` loads (the shipped replicas by default)."""
+        return tuple(options.get("checkpoints") or ()) or shipped_replicas()
+
     def reset(self, context: dict[str, Any]) -> None:
         """Nothing episode-specific."""
 
