@@ -18,7 +18,9 @@ from rodforesight.core.config import RunConfig, apply_override, build, versions,
 from rodforesight.core.data.branches import BranchJob, branch_job, sample_digest
 from rodforesight.core.data.collect import demo_case
 from rodforesight.core.data.store import DemoStore
+from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.executors import is_failure, make_executor
+from rodforesight.core.weights import component_weights
 
 
 def _open(data: str) -> DemoStore:
@@ -62,10 +64,12 @@ def run(args) -> int:
     write_run_manifest(out, cfg, "branches " + " ".join(sys.argv[2:]), demos=demos.content_hash(), policy=policy)
     s2 = cfg.task.stage2
     store_meta = {"kind": "matched branches", "demos": demos.content_hash(), "policy": policy,
+                  "policy_weights": component_weights(get_registry(), "policies", policy),
                   "config": cfg.to_dict(), "versions": versions(), "seed": args.seed}
     frame = tuple(demos.schema["frame_shape"])
     store = DemoStore.open_or_create(out / "branches.zarr", store_meta, frame, history=s2.history,
-                                     horizon=s2.horizon, candidates=s2.proposals, match=("demos", "policy", "seed"))
+                                     horizon=s2.horizon, candidates=s2.proposals,
+                                     match=("demos", "policy", "policy_weights", "seed"))
     held = val_cells(cfg.cases, cfg.seed)
     records = sorted(demos.records, key=lambda r: r.key)[: args.limit]
     jobs = []

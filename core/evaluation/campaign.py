@@ -15,8 +15,10 @@ from rodforesight.core.evaluation.jobs import EpisodeJob, episode_job
 from rodforesight.core.evaluation.report import plot_errors, table, write_snapshots
 from rodforesight.core.evaluation.summary import summarise
 from rodforesight.core.files import FileCheckError, read_text_checked
+from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, StepRecord
+from rodforesight.core.weights import component_weights
 
 PROVENANCE = "provenance"
 _RESULT_KEYS = frozenset(f.name for f in fields(EpisodeResult)) - {"snapshots"} | {
@@ -29,8 +31,17 @@ def _sha(obj: Any) -> str:
 
 
 def case_inputs_hash(case: InsertionCase, config: dict) -> str:
-    """sha256 of what determines a case's result: the case's content and the physics of the config."""
-    return _sha({"case": case.to_dict(), "config": _physics(config)})
+    """sha256 of what determines a case's result: the case's content, the physics of the config and the
+    content of the weight files its Stage 2 policy and world model load (new weights at the same path run
+    again; a config whose components load none keeps the hash it always had)."""
+    doc: dict[str, Any] = {"case": case.to_dict(), "config": _physics(config)}
+    reg = get_registry()
+    weights = {slot: component_weights(reg, group, config[slot])
+               for slot, group in (("stage2", "policies"), ("world_model", "world_models"))
+               if isinstance(config.get(slot), dict)}
+    if any(weights.values()):
+        doc["weights"] = weights
+    return _sha(doc)
 
 
 def result_record(result: EpisodeResult, inputs: str) -> dict[str, Any]:

@@ -97,3 +97,28 @@ def test_a_controller_without_weights_keeps_its_earlier_key():
     doc = {"stage1": "sha256:x", "variant": {k: x for k, x in asdict(v).items() if k != "selector"}}
     legacy = "sha256:" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
     assert _variant_hash("sha256:x", v) == legacy  # stored reference outcomes stay reusable
+
+
+def test_evaluate_keys_a_case_on_the_weights_its_config_loads(tmp_path):
+    import hashlib
+    import json
+
+    from rodforesight.core.cases import load_cases
+    from rodforesight.core.cli.arguments import cases_dir
+    from rodforesight.core.config import load_config
+    from rodforesight.core.evaluation.campaign import _physics, case_inputs_hash
+    from rodforesight.policies.diffusion.policy import DiffusionPolicy
+
+    case = load_cases(cases_dir() / "in_distribution.json")[0]
+    expert = load_config().to_dict()
+    legacy = {"case": case.to_dict(), "config": _physics(expert)}
+    assert case_inputs_hash(case, expert) == "sha256:" + hashlib.sha256(
+        json.dumps(legacy, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    ckpt = tmp_path / "best.safetensors"
+    ckpt.write_bytes(DiffusionPolicy.shipped.read_bytes())
+    learned = {**expert, "stage2": {"type": "diffusion", "options": {"checkpoint": str(ckpt)}}}
+    before = case_inputs_hash(case, learned)
+    ckpt.write_bytes(b"retrained")
+    st = ckpt.stat()
+    os.utime(ckpt, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+    assert case_inputs_hash(case, learned) != before

@@ -258,16 +258,27 @@ def test_default_collection_meta_and_hash_unchanged(tmp_path, capsys):
 
 # ---------------------------------------------------------------------------------------------- matched branches
 def test_branches_replay_each_trajectory_with_its_own_rod(diameter_set, tmp_path, capsys):
+    import shutil
+
     from rodforesight.policies.diffusion.policy import SHIPPED
 
+    ckpt = tmp_path / "policy" / "best.safetensors"
+    ckpt.parent.mkdir()
+    shutil.copy(SHIPPED, ckpt)
+    shutil.copy(SHIPPED.with_suffix(".json"), ckpt.with_suffix(".json"))
     out = tmp_path / "branches"
-    assert main(["branches", "--policy", str(SHIPPED), "--data", str(diameter_set), "--limit", "1",
-                 "--out", str(out)]) == 0
+    args = ["branches", "--policy", str(ckpt), "--data", str(diameter_set), "--limit", "1", "--out", str(out)]
+    assert main(args) == 0
     (attempt,) = [json.loads(line) for line in (out / "attempts.jsonl").read_text().splitlines()]
     assert attempt["success"], attempt  # the 2 mm trajectory replays bit-identically on a 2 mm rod
     assert attempt["case_id"] == "demo-00000-2mm" and attempt["branches"] > 0
     with DemoStore.open(out / "branches.zarr") as store:
         assert set(store.view().column("case_id")) == {"demo-00000-2mm"}
+    manifest = json.loads(ckpt.with_suffix(".json").read_text())
+    ckpt.with_suffix(".json").write_text(json.dumps({**manifest, "retrained": True}))  # new weights, same path
+    capsys.readouterr()
+    assert main(args) == 2  # branches of other weights are never mixed into the store
+    assert "policy_weights" in capsys.readouterr().err
 
 
 def test_branches_refuse_a_full_task_set(full_task_set, tmp_path, capsys):
