@@ -22,7 +22,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-__all__ = ["component_weights", "file_digest", "weight_files"]
+__all__ = ["component_weights", "controller_weights", "file_digest", "weight_files"]
 
 
 def weight_files(cls: Any, options: Mapping[str, Any]) -> tuple[Path, ...]:
@@ -71,3 +71,12 @@ def component_weights(registry: Any, group: str, spec: Mapping[str, Any]) -> lis
     except LookupError:
         return []
     return [file_digest(p) for p in weight_files(cls, spec.get("options") or {})]
+
+
+def controller_weights(registry: Any, policy: Mapping[str, Any] | None,
+                       world_model: Mapping[str, Any] | None) -> dict[str, list[str]]:
+    """The digests of a Stage 2 controller's weight files by slot (``policy``, ``world_model``); empty when it
+    loads none, so that a key made without weights stays what it always was."""
+    found = {"policy": component_weights(registry, "policies", policy or {}),
+             "world_model": component_weights(registry, "world_models", world_model or {})}
+    return found if any(found.values()) else {}

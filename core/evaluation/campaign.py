@@ -18,7 +18,7 @@ from rodforesight.core.files import FileCheckError, read_text_checked
 from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, StepRecord
-from rodforesight.core.weights import component_weights
+from rodforesight.core.weights import controller_weights
 
 PROVENANCE = "provenance"
 _RESULT_KEYS = frozenset(f.name for f in fields(EpisodeResult)) - {"snapshots"} | {
@@ -35,11 +35,8 @@ def case_inputs_hash(case: InsertionCase, config: dict) -> str:
     content of the weight files its Stage 2 policy and world model load (new weights at the same path run
     again; a config whose components load none keeps the hash it always had)."""
     doc: dict[str, Any] = {"case": case.to_dict(), "config": _physics(config)}
-    reg = get_registry()
-    weights = {slot: component_weights(reg, group, config[slot])
-               for slot, group in (("stage2", "policies"), ("world_model", "world_models"))
-               if isinstance(config.get(slot), dict)}
-    if any(weights.values()):
+    weights = controller_weights(get_registry(), config.get("stage2"), config.get("world_model"))
+    if weights:
         doc["weights"] = weights
     return _sha(doc)
 

@@ -32,7 +32,7 @@ from rodforesight.core.rollout.components import components
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, run_full_task, run_stage1, run_stage2_from_handoff
 from rodforesight.core.task import ONE_STAGE_TASK
-from rodforesight.core.weights import component_weights
+from rodforesight.core.weights import controller_weights
 
 
 @dataclass(frozen=True)
@@ -307,11 +307,9 @@ def _variant_hash(stage1: str, variant: Stage2Variant) -> str:
     """What one variant's Stage 2 outcome depends on: the hand-off's inputs, the variant and the content of
     the weight files its policy and world model load (new weights at the same path run again)."""
     v = {k: x for k, x in asdict(variant).items() if not (k == "selector" and x is None)}
-    reg = get_registry()
-    weights = {"policy": component_weights(reg, "policies", variant.stage2),
-               "world_model": component_weights(reg, "world_models", variant.world_model)}
     doc = {"stage1": stage1, "variant": v}
-    if any(weights.values()):  # a controller without weight files keeps the key it always had
+    weights = controller_weights(get_registry(), variant.stage2, variant.world_model)
+    if weights:  # a controller without weight files keeps the key it always had
         doc["weights"] = weights
     return _digest(doc)
 

@@ -122,3 +122,14 @@ def test_evaluate_keys_a_case_on_the_weights_its_config_loads(tmp_path):
     st = ckpt.stat()
     os.utime(ckpt, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
     assert case_inputs_hash(case, learned) != before
+
+
+def test_controller_weights_are_empty_for_a_controller_that_loads_none():
+    from rodforesight.core.registry import get_registry
+    from rodforesight.core.weights import controller_weights
+
+    reg = get_registry()
+    assert controller_weights(reg, {"type": "straight", "options": {}}, {"type": "none", "options": {}}) == {}
+    assert controller_weights(reg, None, None) == {}
+    both = controller_weights(reg, {"type": "diffusion", "options": {}}, {"type": "gru", "options": {}})
+    assert len(both["policy"]) == 1 and len(both["world_model"]) == 1 and both["policy"] != both["world_model"]
