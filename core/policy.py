@@ -21,13 +21,18 @@ from .geometry import radial_error, tilt_error
 
 @dataclass
 class Frame:
-    """One control-time observation and its bookkeeping."""
+    """One control-time observation and its bookkeeping.
+
+    ``observed`` is False for a control the rulebook takes no observation after (inside a Stage 2
+    executed prefix): it then holds no observation and is not valid; ``info`` still has the truth.
+    """
 
     observation: Any
     valid: bool
     estimate: np.ndarray | None = None  # g estimated from perception, if an estimator ran
     info: dict[str, Any] = field(default_factory=dict)  # privileged: true geometry etc.
     step: int = 0
+    observed: bool = True
 
 
 PUBLIC_CONTEXT = ("task", "lever_mm", "diameter_mm")
@@ -47,7 +52,7 @@ def is_full_task(policy: Any) -> bool:
 
 def public_frame(frame: Frame) -> Frame:
     """The frame as a non-privileged component sees it: observation, validity, estimate, step; no ``info``."""
-    return Frame(frame.observation, frame.valid, frame.estimate, {}, frame.step)
+    return Frame(frame.observation, frame.valid, frame.estimate, {}, frame.step, frame.observed)
 
 
 def public_context(context: dict[str, Any]) -> dict[str, Any]:

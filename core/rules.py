@@ -21,6 +21,15 @@ Stage 2 (paper Sec. Stage 2, Table I)
 * recovery budget: ``recovery_budget`` (10) consecutive invalid observations -> ``recovery_budget``
   (terminal); a valid observation resets the count.
 
+Observations (paper Sec. Stage 2: "execute H_e actions, re-observe, replan")
+
+* stage 1 acts on every motion, so it observes after every control;
+* stage 2 observes after the last action of each executed prefix (``execute``, H_e = 4) and after each
+  hold; the controls inside a prefix carry the true geometry (for the success rule and the records) but no
+  observation, and leave the recovery count as it is (:meth:`Stage2Rules.observes`). The two-stage runner
+  names the prefix end; the env, which sees one control at a time, takes every ``execute``-th control since
+  its last observation as one, and a zero control as a hold.
+
 Both stages: a control whose solve does not converge ends the episode (``nonconvergence``, terminal;
 the state stays the last committed one). Actions are clipped to the active stage's bounds and the
 clipping is reported (:func:`clip`); non-finite components are an error.
@@ -171,7 +180,7 @@ class Stage1Rules:
 
 
 class Stage2Rules:
-    """Stage 2 bookkeeping: controls and consecutive invalid observations."""
+    """Stage 2 bookkeeping: controls, consecutive invalid observations, controls since the last observation."""
 
     stage = 2
 
@@ -181,16 +190,33 @@ class Stage2Rules:
 
     def reset(self) -> None:
         """A new Stage 2 episode."""
-        self.controls = self.invalid = 0
+        self.controls = self.invalid = self.unobserved = 0
 
-    def after(self, g: np.ndarray, valid: bool, converged: bool = True, reason: str = "") -> Verdict:
-        """After a control: the verdict on the true geometry ``g`` and the validity of the new observation."""
+    def observes(self, hold: bool, prefix_end: bool | None = None) -> bool:
+        """Whether the control about to be made is followed by an observation.
+
+        A hold always is; a motion is when it ends the executed prefix: ``prefix_end`` when the caller knows
+        the prefix (the runner), else when it is the ``execute``-th control since the last observation.
+        """
+        if hold:
+            return True
+        if prefix_end is not None:
+            return bool(prefix_end)
+        return self.unobserved + 1 >= self.spec.execute
+
+    def after(self, g: np.ndarray, valid: bool, converged: bool = True, reason: str = "",
+              observed: bool = True) -> Verdict:
+        """After a control: the verdict on the true geometry ``g`` and, if the control was followed by an
+        observation (``observed``), on that observation's validity; an unobserved control leaves the
+        recovery count unchanged."""
         self.controls += 1
+        self.unobserved = 0 if observed else self.unobserved + 1
         if not converged:
             return Verdict(failure=NONCONVERGENCE, reason=reason)
         if inserted(self.spec, g):
             return Verdict(success=True)
-        self.invalid = 0 if valid else self.invalid + 1
+        if observed:
+            self.invalid = 0 if valid else self.invalid + 1
         if self.invalid >= self.spec.recovery_budget:
             return Verdict(failure=RECOVERY_BUDGET)
         if self.controls >= self.spec.budget:

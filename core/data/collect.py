@@ -4,7 +4,8 @@ Each trajectory runs the full pipeline (Stage 1 servo on perception, then the ge
 generated training case: 3 materials × 3 grasp locations × the 4 × 2 × 4 hole grid, cycled, with
 initial poses drawn from the in-distribution ranges. At every Stage 2 decision point (every
 ``execute`` controls) one sample is cut: the two most recent valid semantic frame pairs (side +
-wrist), the next ``horizon`` executed actions (padded with zero motion past the end, marked invalid),
+wrist; observed where the controller observes, after each executed prefix and each hold), the next
+``horizon`` executed actions (padded with zero motion past the end, marked invalid),
 the true geometry and the geometry after each of those actions. Phases: ``transition`` while the
 tip is outside the hole, ``insertion`` inside it, ``terminal`` once the horizon runs past the end.
 The split holds out whole hole-position cells.
@@ -109,9 +110,9 @@ class RecordingPlant:
         self.stage, self.log, self.contact_n = 1, [], []
         return self.plant.reset(case, seed)
 
-    def apply(self, action: np.ndarray):
-        """Apply and, in Stage 2, log the action with the frame it led to."""
-        frame, info = self.plant.apply(action)
+    def apply(self, action: np.ndarray, observe: bool | None = None):
+        """Apply and, in Stage 2, log the action with the frame it led to (unobserved inside a prefix)."""
+        frame, info = self.plant.apply(action, observe=observe)
         if self.stage == 2:
             self.log.append((np.asarray(action, dtype=float).copy(), frame))
             self.contact_n.append(float(np.linalg.norm(info.contact_force_n)))
@@ -119,7 +120,7 @@ class RecordingPlant:
 
     def hold(self) -> Frame:
         """Hold and, in Stage 2, log the frame (no action)."""
-        frame, info = self.plant.apply(np.zeros(6))
+        frame, info = self.plant.apply(np.zeros(6), observe=True)
         if self.stage == 2:
             self.log.append((None, frame))
             self.contact_n.append(float(np.linalg.norm(info.contact_force_n)))

@@ -20,7 +20,10 @@ in :class:`~rodforesight.core.task.Stage1Spec`, :class:`~rodforesight.core.task.
 
 Both stages fail on solver nonconvergence (``terminated``, ``info["failure"] = "nonconvergence"``); an
 exhausted budget ends the episode with ``truncated``. Actions are clipped to the active stage's bounds;
-``info["clipped"]`` says whether. The action space is the envelope of both stages' bounds, so one space
+``info["clipped"]`` says whether. Observations follow the rulebook: every control in stage 1; in stage 2
+after every ``execute``-th control since the last observation and after every zero control (a hold), or
+where the caller says (``step(action, observe=...)``); an unobserved control returns the last observation
+with ``info["observed"] = False``. The action space is the envelope of both stages' bounds, so one space
 serves both. Importing this module registers it with Gymnasium as ``RodForesight/Insertion-v0``
 (``gymnasium.make`` passes keyword arguments to the constructor).
 
@@ -31,6 +34,7 @@ failure; learning code is free to ignore it and use ``info``.
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -44,7 +48,7 @@ from rodforesight.core.config import Component
 from rodforesight.core.geometry import Geometry, radial_error, tilt_error
 from rodforesight.core.labels import LABEL_COLOURS, N_LABELS
 from rodforesight.core.registry import get_registry
-from rodforesight.core.rules import Stage1Rules, Stage2Rules, Verdict, clip, rules_for
+from rodforesight.core.rules import Stage1Rules, Stage2Rules, Verdict, clip, is_motion, rules_for
 from rodforesight.core.task import ActionBounds, TaskSpec
 
 ENV_ID = "RodForesight/Insertion-v0"
@@ -193,9 +197,16 @@ class InsertionEnv(gym.Env):
         )
 
     # --- perception
-    def _observe(self) -> dict[str, np.ndarray]:
+    def _segment(self, frames: Any, elapsed: int) -> Any:
+        """The segmenter's observation; one that takes ``elapsed`` is told the controls since its last one."""
+        if elapsed != 1 and "elapsed" in inspect.signature(self.segmenter.segment).parameters:
+            return self.segmenter.segment(frames, elapsed=elapsed)
+        return self.segmenter.segment(frames)
+
+    def _observe(self, elapsed: int = 1) -> dict[str, np.ndarray]:
         frames = self.renderer.render(self.geometry, self.case.hole_offset_mm)
-        self.observation = self.segmenter.segment(frames)
+        self.observation = self._segment(frames, elapsed)
+        self._elapsed = 0
         o = self.observation
         return {
             "side": np.asarray(o.side.labels, dtype=np.uint8),
@@ -240,8 +251,12 @@ class InsertionEnv(gym.Env):
         info = self._info(StepInfo(converged=True), clipped=False, action=np.zeros(6))
         return obs, info
 
-    def step(self, action):
-        """Apply one clipped relative gripper motion: ``(obs, reward, terminated, truncated, info)``."""
+    def step(self, action, observe: bool | None = None):
+        """Apply one clipped relative gripper motion: ``(obs, reward, terminated, truncated, info)``.
+
+        ``observe``: whether the control ends an executed prefix (stage 2; ``None``: the rulebook's count
+        decides). A hold (zero control) and every stage 1 control are always observed.
+        """
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         spec = self.stage_spec
@@ -256,22 +271,24 @@ class InsertionEnv(gym.Env):
             reward = -self._cost(g) / spec.budget - 1.0
             info = self._info(StepInfo(converged=True), clipped, np.zeros(6), failure=refused.failure)
             return self._last_obs, float(reward), False, True, info
+        observed = self.stage == 1 or self.rules.observes(not is_motion(applied), observe)
         new_state, sinfo = self.backend.step(self.state, applied, spec.dt_s)
         self.steps += 1
+        self._elapsed += 1
         if sinfo.converged:
             self.state = new_state
             self.geometry = self.backend.geometry(self.state)
-        obs = self._observe()
+        obs = self._observe(self._elapsed) if observed else self._last_obs
         self._last_obs = obs
         g = np.asarray(self.geometry.g, dtype=float)
         valid = bool(obs["valid"])
         if self.stage == 1:
             verdict: Verdict = self.rules.after(applied, bool(sinfo.converged), sinfo.reason, g=g, valid=valid)
         else:
-            verdict = self.rules.after(g, valid, bool(sinfo.converged), sinfo.reason)
+            verdict = self.rules.after(g, valid, bool(sinfo.converged), sinfo.reason, observed=observed)
         success, failure = verdict.success, verdict.failure
         reward = -self._cost(g) / spec.budget + (1.0 if success else 0.0) - (1.0 if failure else 0.0)
-        info = self._info(sinfo, clipped, applied, success=success, failure=failure)
+        info = self._info(sinfo, clipped, applied, success=success, failure=failure, observed=observed)
         return obs, float(reward), verdict.terminated, verdict.truncated, info
 
     def render(self):
@@ -289,8 +306,10 @@ class InsertionEnv(gym.Env):
         action: np.ndarray,
         success: bool = False,
         failure: str | None = None,
+        observed: bool = True,
     ) -> dict[str, Any]:
         return {
+            "observed": bool(observed),
             "g": np.asarray(self.geometry.g, dtype=float).copy(),
             "converged": bool(sinfo.converged),
             "reason": sinfo.reason,

@@ -30,12 +30,14 @@ class EnvPlant:
         self._seed = 0
         self.steps = 0
 
-    def _frame(self, obs: dict) -> Frame:
+    def _frame(self, obs: dict, observed: bool = True) -> Frame:
+        self.steps += 1
+        truth = {"geometry": self.env.geometry, "state": self.env.state}
+        if not observed:  # inside an executed prefix: the truth for the records, nothing seen
+            return Frame(None, False, None, truth, self.steps, observed=False)
         est = self.estimator.estimate(self.env.observation, self.case.diameter_mm, self.case.grasp)
         valid = bool(obs["valid"]) and bool(est.valid)
-        self.steps += 1
-        return Frame(obs, valid, np.asarray(est.g, dtype=float) if valid else None,
-                     {"geometry": self.env.geometry, "state": self.env.state}, self.steps)
+        return Frame(obs, valid, np.asarray(est.g, dtype=float) if valid else None, truth, self.steps)
 
     def reset(self, case: InsertionCase, seed: int) -> Frame:
         """Stage 1 from the case's initial configuration."""
@@ -43,17 +45,18 @@ class EnvPlant:
         obs, _ = self.env.reset(seed=seed, options={"case": case, "stage": 1})
         return self._frame(obs)
 
-    def apply(self, action: np.ndarray) -> tuple[Frame, StepInfo]:
-        """One control of the active stage."""
-        obs, _, _, _, info = self.env.step(np.asarray(action, dtype=np.float64))
+    def apply(self, action: np.ndarray, observe: bool | None = None) -> tuple[Frame, StepInfo]:
+        """One control of the active stage; ``observe``: whether it ends an executed prefix (the rulebook's
+        :meth:`~rodforesight.core.rules.Stage2Rules.observes`; ignored in stage 1, which observes always)."""
+        obs, _, _, _, info = self.env.step(np.asarray(action, dtype=np.float64), observe=observe)
         sinfo = StepInfo(converged=info["converged"], reason=info["reason"],
                          contact_force_n=info["contacts"]["force_n"],
                          contact_count=info["contacts"]["count"])
-        return self._frame(obs), sinfo
+        return self._frame(obs, info["observed"]), sinfo
 
     def hold(self) -> Frame:
         """Zero motion for one control interval, then observe."""
-        return self.apply(np.zeros(6))[0]
+        return self.apply(np.zeros(6), observe=True)[0]
 
     def new_semantic_history(self) -> None:
         """Switch to Stage 2 from the committed state as it is, with fresh tracking."""

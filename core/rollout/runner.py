@@ -38,8 +38,9 @@ class Plant(Protocol):
     def reset(self, case: InsertionCase, seed: int) -> Frame:
         """Start from the case's initial configuration; the first frame."""
 
-    def apply(self, action: np.ndarray) -> tuple[Frame, StepInfo]:
-        """Execute one control interval and observe."""
+    def apply(self, action: np.ndarray, observe: bool | None = None) -> tuple[Frame, StepInfo]:
+        """Execute one control interval; observe after it where the rulebook says (``observe``: the
+        control ends an executed prefix)."""
 
     def hold(self) -> Frame:
         """Re-acquire an observation without moving (physics still settles for one interval)."""
@@ -59,6 +60,7 @@ class StepRecord:
     valid: bool
     converged: bool
     contact_force_n: float
+    observed: bool = True
 
 
 @dataclass
@@ -113,6 +115,7 @@ def _record(result: EpisodeResult, stage: int, action: np.ndarray, frame: Frame,
         None if frame.estimate is None else [float(v) for v in frame.estimate], bool(frame.valid),
         True if info is None else bool(info.converged),
         0.0 if info is None else float(np.linalg.norm(info.contact_force_n)),
+        bool(frame.observed),
     ))
 
 
@@ -154,6 +157,9 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
                selector: ChunkSelector | None = None) -> Frame:
     """Propose K chunks, predict, select, execute H_e actions, re-observe; until the rulebook ends the stage.
 
+    Observations follow the rulebook: one after each executed prefix and after each hold, none inside a
+    prefix (those controls carry the true geometry only).
+
     The controller holds position to reacquire whenever the latest observation is invalid or fewer than
     ``history`` valid frames have been seen; success, the control and recovery budgets and nonconvergence
     come from :class:`~rodforesight.core.rules.Stage2Rules`. ``selector`` defaults to the paper's rule.
@@ -185,10 +191,12 @@ def run_stage2(plant: Plant, policy: ChunkPolicy, world_model: WorldModel | None
             index, predicted, spread = choose_chunk(world_model, selector, frames_for(world_model,
                                                     history[-spec.history:]), chunks, spec.execute)
         start = rules.controls
-        for action in chunks[index, : spec.execute]:
-            frame, info = plant.apply(action)
+        prefix = chunks[index, : spec.execute]
+        for i, action in enumerate(prefix):
+            frame, info = plant.apply(action, observe=rules.observes(False, prefix_end=i == len(prefix) - 1))
             _record(result, 2, action, frame, info)
-            verdict = rules.after(_true_g(frame), frame.valid, bool(info.converged), info.reason)
+            verdict = rules.after(_true_g(frame), frame.valid, bool(info.converged), info.reason,
+                                  observed=frame.observed)
             if verdict.done:
                 break
         result.decisions.append(decision_record(start, index, chunks, predicted, spread, result.steps,

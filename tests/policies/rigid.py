@@ -36,7 +36,7 @@ class RigidPlant:
     def reset(self, case, seed):
         return self.frame()
 
-    def apply(self, action):
+    def apply(self, action, observe=None):
         a = np.asarray(action, dtype=float)
         R = rotvec_to_matrix(np.radians(a[3:]))
         self.grip = self.grip + a[:3]

@@ -211,3 +211,24 @@ def test_a_nonconverged_transition_ends_the_episode_as_a_failure():
     assert info["reason"] == "line search failed" and reward < -0.5
     assert env.state is before
     np.testing.assert_allclose(info["g"], FAR.initial_g, atol=1e-6)
+
+
+def test_stage2_observes_after_each_executed_prefix_and_each_hold(oracle_env):
+    renders = []
+    render = oracle_env.renderer.render
+    oracle_env.renderer.render = lambda *a, **k: renders.append(1) or render(*a, **k)
+    oracle_env.reset(seed=0, options={"case": ENTRY, "stage": 2})
+    push = np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0])
+    seen = [oracle_env.step(push)[4]["observed"] for _ in range(8)]
+    execute = oracle_env.task.stage2.execute
+    assert seen == [(i + 1) % execute == 0 for i in range(8)]
+    assert oracle_env.step(np.zeros(6))[4]["observed"]  # a hold always observes
+    assert oracle_env.step(push, observe=True)[4]["observed"]  # the caller names a prefix end
+    assert not oracle_env.step(push, observe=False)[4]["observed"]
+    assert len(renders) == 1 + sum(seen) + 2  # reset, prefix ends, the hold, the named end
+
+
+def test_stage1_observes_after_every_control(oracle_env):
+    oracle_env.reset(seed=0, options={"case": NEAR, "stage": 1})
+    assert all(oracle_env.step(np.array([0.0, 0.2, 0.0, 0.0, 0.0, 0.0]), observe=False)[4]["observed"]
+               for _ in range(5))

@@ -78,6 +78,55 @@ def test_stage2_recovery_budget_is_ten_consecutive_invalid_observations():
     assert rules.after(g, False).failure == "recovery_budget"
 
 
+def test_unobserved_controls_leave_the_recovery_count_unchanged():
+    rules = Stage2Rules(TASK.stage2)
+    g = np.array([0, 0, -10, 0, 0.0])
+    execute = TASK.stage2.execute
+    assert rules.observes(True) and not rules.observes(False, prefix_end=False)
+    assert [rules.observes(False) or rules.after(g, False, observed=False).done for _ in range(execute)] == \
+        [False] * (execute - 1) + [True]
+    for _ in range(9):
+        assert not rules.after(g, False).done
+    for _ in range(50):
+        assert not rules.after(g, False, observed=False).done and rules.invalid == 9
+    assert rules.after(g, False).failure == "recovery_budget"
+
+
+class Observing(RigidPlant):
+    """A rigid plant that keeps the observe flag of every control and sees nothing when told not to."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.flags = []
+
+    def apply(self, action, observe=None):
+        frame, info = super().apply(action)
+        self.flags.append(observe)
+        if observe is False:
+            frame = Frame(None, False, None, frame.info, frame.step, observed=False)
+        return frame, info
+
+    def hold(self):
+        self.flags.append(True)
+        return self.frame()
+
+
+def test_stage2_observes_after_each_executed_prefix_and_each_hold():
+    plant = Observing((0, 0, -10, 0, 0))
+    result = EpisodeResult("t", "aisi304")
+    policy = Peeking(privileged=True)
+    policy.reset({"case": CASE})
+    run_stage2(plant, policy, None, TASK, plant.frame(), np.random.default_rng(0), result)
+    execute, steps = TASK.stage2.execute, result.steps
+    holds = TASK.stage2.history - 1  # the runner holds until it has seen H_o valid frames
+    assert plant.flags[:holds] == [True] * holds
+    moves = plant.flags[holds:]
+    assert moves[: 2 * execute] == ([False] * (execute - 1) + [True]) * 2
+    assert [s.observed for s in steps] == [bool(f) for f in plant.flags]
+    assert all(s.estimate is None and not s.valid for s in steps if not s.observed)
+    assert result.stage2_success  # the truth at every control still decides success
+
+
 class Peeking:
     """A Stage 2 policy that reads the true geometry and the case, as only a privileged one may."""
 
