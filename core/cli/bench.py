@@ -54,13 +54,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "training hook to time inside the decision (8 chunks x 16 actions; empty: none)")
     d.add_argument("--json", action="store_true", help="print the same figures as JSON")
     d.set_defaults(func=run_decision)
-    v = s.add_parser("perception", help="wall time per frame of rendering, sensing + segmentation and the "
-                     "geometry estimate, per sensing profile")
+    v = s.add_parser("perception", help="wall time per observation of rendering, sensing, segmentation and "
+                     "the geometry estimate, per sensing profile")
     add_config_args(v)
     add_case_args(v)
     v.add_argument("--limit", type=positive_int, default=10, help="first N cases (10); two frames each")
     v.add_argument("--repeats", type=positive_int, default=5, help="consecutive frames per sample (median reported)")
     v.add_argument("--sensing", nargs="+", default=["clean", "realistic"], help="sensing profiles (clean realistic)")
+    v.add_argument("--reference", action="store_true", help="also time the reference (pure numpy/scipy) path of "
+                   "a source checkout on the same frames, and print the speed-up")
+    v.add_argument("--cpu", type=nonneg_int, help="pin the benchmark to this CPU (one core)")
     v.add_argument("--json", action="store_true", help="print the same figures as JSON")
     v.set_defaults(func=run_perception)
 
@@ -159,22 +162,57 @@ def run_decision(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reference_paths() -> dict:
+    """The reference observation path of a source checkout (``tests/support/perception_reference``)."""
+    import sys
+    from pathlib import Path
+
+    support = Path(__file__).resolve().parents[2] / "tests" / "support"
+    if not (support / "perception_reference").is_dir():
+        raise ValueError("--reference needs a source checkout: tests/support/perception_reference is not here")
+    sys.path.insert(0, str(support))
+    from perception_reference import estimate, render, segment, sensing
+
+    def render_frames(renderer, geometry, offset):
+        scene = renderer.scene(geometry, offset)
+        side, wrist = (render.render_view(cam, scene) for cam in renderer.cameras(scene))
+        return render.Frames(side=side, wrist=wrist, time_s=float(geometry.time_s),
+                             extras={"gripper_position": scene.gripper_position.copy(),
+                                     "gripper_rotation": scene.gripper_rotation.copy()})
+
+    return {"render": render_frames, "sensed": sensing.SensedSegmenter, "segmenter": segment.NoisySegmenter,
+            "estimator": estimate.GeometryEstimator}
+
+
 def run_perception(args: argparse.Namespace) -> int:
-    """Per-frame perception cost (render, sense + segment, estimate) per sensing profile, as a table."""
-    from rodforesight.core.evaluation.perception import bench_perception
-    from rodforesight.core.learning.benchmark import load_average
+    """Per-observation perception cost (render, sensing, segment, estimate, total) per sensing profile."""
+    import os
+
+    from rodforesight.core.evaluation.perception import PARTS, bench_perception
+    from rodforesight.core.learning.benchmark import cpu_model, load_average
 
     cfg = config_from_args(args)
     cases = cases_from_args(args)[: args.limit]
-    rows = bench_perception(cfg, cases, args.repeats, args.sensing)
-    load = load_average()
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+    reference = _reference_paths() if args.reference else None
+    rows = bench_perception(cfg, cases, args.repeats, args.sensing, reference=reference)
+    load, cpu = load_average(), cpu_model()
     if args.json:
-        print(json.dumps({"load_average": load, "resolution": cfg.perception.resolution, "results": rows}, indent=1))
+        print(json.dumps({"cpu": cpu, "pinned_cpu": args.cpu, "load_average": load,
+                          "resolution": cfg.perception.resolution, "results": rows}, indent=1))
         return 0
-    print(f"one frame = both views at {cfg.perception.resolution} px, segmenter {cfg.segmenter.type!r}; "
-          f"median of {rows[0]['frames']} frames; load average {load}")
-    print(f"{'sensing':<12}{'render ms':>11}{'segment ms':>12}{'estimate ms':>13}{'total ms':>10}{'frames/s':>10}")
+    print(f"one observation = both views at {cfg.perception.resolution} px, segmenter {cfg.segmenter.type!r}; "
+          f"median of {rows[0]['frames']} observations; {cpu}"
+          f"{'' if args.cpu is None else f', pinned to CPU {args.cpu}'}; load average {load}")
+    print(f"{'path':<10}{'sensing':<11}" + "".join(f"{p + ' ms':>13}" for p in PARTS) + f"{'total ms':>10}"
+          f"{'obs/s':>8}")
     for r in rows:
-        print(f"{r['sensing']:<12}{r['render_ms']:>11.2f}{r['segment_ms']:>12.2f}{r['estimate_ms']:>13.2f}"
-              f"{r['total_ms']:>10.2f}{r['frames_per_s']:>10.1f}")
+        print(f"{r['path']:<10}{r['sensing']:<11}" + "".join(f"{r[p + '_ms']:>13.2f}" for p in PARTS)
+              + f"{r['total_ms']:>10.2f}{r['frames_per_s']:>8.1f}")
+    for r in rows:
+        if "speedup" in r:
+            x = r["speedup"]
+            print(f"speed-up over the reference ({r['sensing']}): "
+                  + ", ".join(f"{k} {x[k]:.1f}x" for k in (*PARTS, "total")))
     return 0

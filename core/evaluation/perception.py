@@ -149,15 +149,36 @@ def perception_report(
     return report
 
 
-def bench_perception(
-    cfg: Any, cases: list, repeats: int = 5, sensing: list[str] | None = None, registry: Any = None
-) -> list[dict]:
-    """Median wall time (ms) of each perception stage per frame, per sensing profile.
+class _Timed:
+    """A callable that adds each call's wall time to a list (to split a wrapped stage's cost)."""
 
-    Stages as a control runs them: render both views, sense and segment them (the configured
-    segmenter inside the profile), estimate g. Frames: each case's initial pose and one hand-off
-    sample (straight rods), each processed ``repeats`` times as consecutive frames of one episode.
-    The first pass is a warm-up (compiled kernels load), left out of the medians.
+    def __init__(self, fn: Any, times: list[float]) -> None:
+        self.fn, self.times = fn, times
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        out = self.fn(*args, **kwargs)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
+
+PARTS = ("render", "sensing", "segment", "estimate")
+
+
+def bench_perception(
+    cfg: Any, cases: list, repeats: int = 5, sensing: list[str] | None = None, registry: Any = None,
+    reference: dict[str, Any] | None = None,
+) -> list[dict]:
+    """Median wall time (ms) of each part of one observation, per sensing profile (and per path).
+
+    Parts as a control runs them: render both views; the sensing profile's error sources (the sensed
+    segmenter's time less the wrapped segmenter's); the segmenter; the geometry estimate; and their total.
+    Frames: each case's initial pose and one hand-off sample (straight rods), each processed ``repeats``
+    times as consecutive frames of one episode; the first pass is a warm-up (compiled kernels load), left
+    out of the medians. ``reference``: factories of another implementation of the same stages
+    (``render(renderer, geometry, offset)``, ``sensed(inner, profile)``, ``segmenter(**options)``,
+    ``estimator(task)``), timed on the same frames as the ``reference`` path, with the product's
+    ``speedup`` over it.
     """
     if repeats < 1:
         raise ValueError(f"repeats={repeats} must be >= 1")
@@ -166,39 +187,57 @@ def bench_perception(
     reg = registry or get_registry()
     rng = np.random.default_rng(cfg.seed)
     samples = [(c, g) for c in cases for g in (c.initial_g, handoff_sample(rng))]
+    paths = {"compiled": None} if reference is None else {"compiled": None, "reference": reference}
     rows = []
     for profile in list(sensing or [cfg.perception.sensing]):
-        inner = reg.create_from("perception", cfg.segmenter, slot="segmenter")
-        seg = reg.create("perception", "sensed", inner, profile=profile)
-        parts: dict[float, tuple] = {}
-        times: dict[str, list[float]] = {"render": [], "segment": [], "estimate": []}
-        for warm in (True, False):
-            for case, g in samples:
-                task = case_task(cfg.task, case)
-                if case.diameter_mm not in parts:
-                    parts[case.diameter_mm] = _parts(reg, cfg, task, cfg.perception.resolution)
-                renderer, estimator = parts[case.diameter_mm]
-                geometry = straight_geometry(task, case, g)
-                seg.reset(case.seed)
-                for _ in range(1 if warm else repeats):
-                    t0 = time.perf_counter()
-                    frames = renderer.render(geometry, case.hole_offset_mm)
-                    t1 = time.perf_counter()
-                    obs = seg.segment(frames)
-                    t2 = time.perf_counter()
-                    estimator.estimate(obs, rod_diameter_mm=case.diameter_mm, grasp=case.grasp)
-                    t3 = time.perf_counter()
-                    if not warm:
-                        times["render"].append(t1 - t0)
-                        times["segment"].append(t2 - t1)
-                        times["estimate"].append(t3 - t2)
-        med = {k: 1e3 * float(np.median(v)) for k, v in times.items()}
-        total = [sum(x) for x in zip(*times.values(), strict=True)]
-        rows.append({
-            "sensing": profile,
-            "frames": len(total),
-            **{f"{k}_ms": v for k, v in med.items()},
-            "total_ms": 1e3 * float(np.median(total)),
-            "frames_per_s": 1.0 / float(np.median(total)),
-        })
+        by_path = {}
+        for path, ref in paths.items():
+            if ref is None:
+                inner = reg.create_from("perception", cfg.segmenter, slot="segmenter")
+                seg = reg.create("perception", "sensed", inner, profile=profile)
+            else:
+                inner = ref["segmenter"](**dict(cfg.segmenter.options))
+                seg = ref["sensed"](inner, profile)
+            times: dict[str, list[float]] = {k: [] for k in ("render", "sensed", "inner", "estimate")}
+            inner_times: list[float] = []
+            inner.segment = _Timed(inner.segment, inner_times)
+            parts: dict[float, tuple] = {}
+            for warm in (True, False):
+                for case, g in samples:
+                    task = case_task(cfg.task, case)
+                    if case.diameter_mm not in parts:
+                        renderer, estimator = _parts(reg, cfg, task, cfg.perception.resolution)
+                        if ref is not None:
+                            estimator = ref["estimator"](task)
+                        parts[case.diameter_mm] = renderer, estimator
+                    renderer, estimator = parts[case.diameter_mm]
+                    geometry = straight_geometry(task, case, g)
+                    seg.reset(case.seed)
+                    for _ in range(1 if warm else repeats):
+                        del inner_times[:]
+                        t0 = time.perf_counter()
+                        frames = renderer.render(geometry, case.hole_offset_mm) if ref is None else \
+                            ref["render"](renderer, geometry, case.hole_offset_mm)
+                        t1 = time.perf_counter()
+                        obs = seg.segment(frames)
+                        t2 = time.perf_counter()
+                        estimator.estimate(obs, rod_diameter_mm=case.diameter_mm, grasp=case.grasp)
+                        t3 = time.perf_counter()
+                        if not warm:
+                            times["render"].append(t1 - t0)
+                            times["sensed"].append(t2 - t1)
+                            times["inner"].append(sum(inner_times))
+                            times["estimate"].append(t3 - t2)
+            per = {"render": np.array(times["render"]), "segment": np.array(times["inner"]),
+                   "estimate": np.array(times["estimate"])}
+            per["sensing"] = np.array(times["sensed"]) - per["segment"]
+            total = sum(per.values())
+            row = {"path": path, "sensing": profile, "frames": len(total),
+                   **{f"{k}_ms": 1e3 * float(np.median(per[k])) for k in PARTS},
+                   "total_ms": 1e3 * float(np.median(total)), "frames_per_s": 1.0 / float(np.median(total))}
+            by_path[path] = row
+            rows.append(row)
+        if "reference" in by_path:
+            fast, slow = by_path["compiled"], by_path["reference"]
+            fast["speedup"] = {k: slow[f"{k}_ms"] / max(fast[f"{k}_ms"], 1e-9) for k in (*PARTS, "total")}
     return rows

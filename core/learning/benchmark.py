@@ -87,6 +87,19 @@ def bench_training(policy_cls: Any, profile: str, threads: int, steps: int = 5, 
     return {"profile": profile, "threads": threads, "batch": bs, "samples_per_s": bs / median(times)}
 
 
+def cpu_model() -> str:
+    """The processor's model name (machines of one kind differ in CPU: every timing names it)."""
+    try:
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
 def load_average() -> float | None:
     """The 1-minute load average (context for the timings on a shared machine)."""
     try:

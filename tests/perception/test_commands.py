@@ -137,14 +137,25 @@ def test_perception_check_json(tmp_path, capsys):
     assert (tmp_path / "pc" / "report.json").exists() and (tmp_path / "pc" / "config.json").exists()
 
 
-def test_bench_perception_times_every_stage_per_profile(capsys):
+def test_bench_perception_times_every_part_per_profile(capsys):
     assert main(["bench", "perception", "--limit", "1", "--repeats", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert out["cpu"]
     rows = {r["sensing"]: r for r in out["results"]}
     assert set(rows) == {"clean", "realistic"}
     for r in rows.values():
-        assert r["frames"] == 4  # one case, two samples, two repeats
-        parts = r["render_ms"] + r["segment_ms"] + r["estimate_ms"]
-        assert all(r[k] > 0 for k in ("render_ms", "segment_ms", "estimate_ms"))
+        assert r["frames"] == 4 and r["path"] == "compiled"  # one case, two samples, two repeats
+        parts = sum(r[f"{k}_ms"] for k in ("render", "sensing", "segment", "estimate"))
+        assert all(r[f"{k}_ms"] > 0 for k in ("render", "segment", "estimate"))
         assert r["total_ms"] == pytest.approx(parts, rel=0.5)
         assert r["frames_per_s"] == pytest.approx(1e3 / r["total_ms"])
+    assert rows["clean"]["sensing_ms"] < rows["realistic"]["sensing_ms"]  # clean adds no error source
+
+
+def test_bench_perception_against_the_reference_path(capsys):
+    assert main(["bench", "perception", "--limit", "1", "--repeats", "1", "--sensing", "realistic",
+                 "--reference", "--json"]) == 0
+    rows = {r["path"]: r for r in json.loads(capsys.readouterr().out)["results"]}
+    assert set(rows) == {"compiled", "reference"}
+    speedup = rows["compiled"]["speedup"]
+    assert speedup["total"] == pytest.approx(rows["reference"]["total_ms"] / rows["compiled"]["total_ms"])
