@@ -30,15 +30,17 @@ reproducible from the episode seed.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 from scipy import ndimage
 
 from .camera import Camera
-from .distance import band_signed_distance
+from .distance import window_sdf
 from .observation import Frames, Observation, View
 
 SENSING_STREAM = 0x5E45  # second entropy word of the profile's random stream
@@ -109,9 +111,15 @@ class DepthDropout:
     prob: float = 0.01
 
     def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Copy of ``depth`` with a random ``prob`` fraction of the pixels set to 0 (no return)."""
+        """Copy of ``depth`` with a random ``prob`` fraction of the pixels set to 0 (no return).
+
+        Each pixel drops independently with ``prob``: the number of dropped pixels is binomial and,
+        given it, the dropped set is uniform, which is how they are drawn (no per-pixel draw).
+        """
         out = depth.copy()
-        out[rng.random(depth.shape) < self.prob] = 0.0
+        n = int(rng.binomial(out.size, self.prob))
+        if n:
+            out.reshape(-1)[rng.choice(out.size, n, replace=False, shuffle=False)] = 0.0
         return out
 
 
@@ -173,21 +181,130 @@ def signed_distance(mask: np.ndarray) -> np.ndarray:
     return np.where(mask, -inside, outside)
 
 
-def _decision_band(
-    shape: tuple[int, int], offsets: dict[int, Any], shifts: dict[int, np.ndarray] | None
-) -> int | None:
-    """Band (px) beyond which clipping the signed distances cannot change :func:`displace_boundaries`.
+@numba.njit(cache=True)
+def _class_boxes(labels):
+    """Pixel count and bounding box ``[r0, r1) x [c0, c1)`` of every class (one pass)."""
+    h, w = labels.shape
+    count = np.zeros(N_CLASSES, np.int64)
+    box = np.empty((N_CLASSES, 4), np.int64)
+    box[:, 0] = h
+    box[:, 1] = 0
+    box[:, 2] = w
+    box[:, 3] = 0
+    for r in range(h):
+        for c in range(w):
+            k = labels[r, c]
+            if k <= 0 or k >= N_CLASSES:
+                continue
+            count[k] += 1
+            if r < box[k, 0]:
+                box[k, 0] = r
+            box[k, 1] = r + 1
+            if c < box[k, 2]:
+                box[k, 2] = c
+            if c + 1 > box[k, 3]:
+                box[k, 3] = c + 1
+    return count, box
 
-    A class can take a pixel only where its shifted, offset signed distance is negative, and it can
-    lose its own pixel only to a class that is that close. With M the largest offset and S the largest
-    shift, a pixel farther than M + 2 S + 2√2 + 0.5 (bilinear stencil on both sides, half-pixel boundary)
-    from every boundary keeps its decision whatever the far values are; the band is ceil(M + 2 S + 4).
-    ``None``: the band would cover the image, compute everything.
+
+@numba.njit(cache=True)
+def _stencil(n, lo, hi, s, w0):
+    """Rows (or columns) ``lo..hi-1`` of ``scipy.ndimage.shift(order=1, mode="nearest")`` by ``s``:
+    first and second tap (clamped to ``[0, n)``, relative to ``w0``) and their weights, as scipy
+    computes them."""
+    m = hi - lo
+    i0 = np.empty(m, np.int64)
+    i1 = np.empty(m, np.int64)
+    a = np.empty(m)
+    b = np.empty(m)
+    for u in range(m):
+        x = (lo + u) - s
+        fx = math.floor(x)
+        a[u] = 1.0 - (x - fx)
+        b[u] = 1.0 - a[u]
+        i = int(fx)
+        i0[u] = min(max(i, 0), n - 1) - w0
+        i1[u] = min(max(i + 1, 0), n - 1) - w0
+    return i0, i1, a, b
+
+
+@numba.njit(cache=True)
+def _displace(labels, count, box, reach_px, shift, shifted, obuf, obase, obox, oconst):
+    """:func:`displace_boundaries` on one image, every class only where it can act (compiled).
+
+    Class k's exact signed distance is computed (:func:`~perception.distance.window_sdf`) on its
+    bounding box grown by ``reach_px[k]`` plus twice the stencil reach of its shift, and it is scored
+    on the box grown by ``reach_px[k]`` plus one stencil reach: farther, every tap of its bilinear
+    stencil is more than ``reach_px[k]`` px outside the mask, so its score exceeds
+    ``reach_px[k] - 0.5 - max|offset_k| > 0`` and it cannot take the pixel. The shift is the bilinear
+    stencil of ``scipy.ndimage.shift(order=1, mode="nearest")`` on the signed distance (same taps,
+    weights and order of operations). Classes are scored in increasing order against a running best,
+    as in the full computation; a pixel no class reaches is background. Offsets: class k's values on
+    the window ``obox[k]`` (row-major from ``obuf[obase[k]]``; it must hold the scored box), or
+    ``oconst[k]`` where that window is empty.
     """
-    m = max((float(np.max(np.abs(v))) for v in offsets.values()), default=0.0)
-    s = max((float(np.hypot(*v)) for v in (shifts or {}).values()), default=0.0)
-    band = int(math.ceil(m + 2.0 * s + 4.0))
-    return band if np.isfinite(m + s) and band < max(shape) else None
+    h, w = labels.shape
+    full = h * w
+    big = 4.0 * max(h, w)
+    best = np.zeros((h, w))
+    out = np.zeros_like(labels)
+    mask = np.empty((h, w), np.bool_)
+    for k in range(1, N_CLASSES):
+        if count[k] == 0:
+            continue
+        st = int(math.ceil(max(abs(shift[k, 0]), abs(shift[k, 1])))) + 1 if shifted[k] else 0
+        e = reach_px[k] + st
+        if count[k] == full:
+            e = max(h, w)
+        r0, r1 = max(0, box[k, 0] - e), min(h, box[k, 1] + e)
+        c0, c1 = max(0, box[k, 2] - e), min(w, box[k, 3] + e)
+        w0, w1 = max(0, r0 - st), min(h, r1 + st)
+        v0, v1 = max(0, c0 - st), min(w, c1 + st)
+        if count[k] == full:
+            sdf = np.full((h, w), -big if shifted[k] else -np.inf)
+        else:
+            for r in range(w0, w1):
+                for c in range(v0, v1):
+                    mask[r, c] = labels[r, c] == k
+            sdf = window_sdf(mask, w0, w1, v0, v1)
+        const = obox[k, 1] <= obox[k, 0]
+        ob, orow, ocol, ow = obase[k], obox[k, 0], obox[k, 2], obox[k, 3] - obox[k, 2]
+        if shifted[k]:
+            ri0, ri1, ra, rb = _stencil(h, r0, r1, shift[k, 0], w0)
+            ci0, ci1, ca, cb = _stencil(w, c0, c1, shift[k, 1], v0)
+        for r in range(r0, r1):
+            for c in range(c0, c1):
+                if shifted[k]:
+                    u = r - r0
+                    q = c - c0
+                    v = 0.0
+                    v += sdf[ri0[u], ci0[q]] * ra[u] * ca[q]
+                    v += sdf[ri0[u], ci1[q]] * ra[u] * cb[q]
+                    v += sdf[ri1[u], ci0[q]] * rb[u] * ca[q]
+                    v += sdf[ri1[u], ci1[q]] * rb[u] * cb[q]
+                else:
+                    v = sdf[r - w0, c - v0]
+                o = oconst[k] if const else obuf[ob + (r - orow) * ow + (c - ocol)]
+                score = v - o
+                if score < best[r, c]:
+                    best[r, c] = score
+                    out[r, c] = k
+    return out
+
+
+def _reach(m: float, shape: tuple[int, int]) -> int:
+    """Smallest whole number of px beyond which a class with offsets bounded by ``m`` cannot take a
+    pixel (its signed distance there exceeds ``reach - 0.5 > m``); the image size if ``m`` is not finite."""
+    return int(math.floor(m + 0.5 + 1e-9)) + 1 if np.isfinite(m) else sum(shape)
+
+
+def _shift_table(shifts: dict[int, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Shifts as a (class, 2) array and the classes actually shifted (a zero shift is no shift)."""
+    table = np.zeros((N_CLASSES, 2))
+    for k, s in (shifts or {}).items():
+        if 0 < k < N_CLASSES and s is not None:
+            table[k] = s
+    return table, np.any(table != 0, axis=1)
 
 
 def displace_boundaries(
@@ -197,25 +314,146 @@ def displace_boundaries(
     mask translated by ``shifts[k]`` = (rows, cols) px (sub-pixel, bilinear on the signed distance).
 
     A pixel takes the class whose displaced signed distance is smallest, if negative, else background;
-    zero offsets and shifts return the labels unchanged.
+    zero offsets and shifts return the labels unchanged. Each class is computed only near its
+    bounding box, where it can act (:func:`_displace`), with the result of the whole-image computation.
     """
-    best = np.zeros(labels.shape)
-    out = np.zeros_like(labels)
-    band = _decision_band(labels.shape, offsets, shifts)
-    for k in range(1, N_CLASSES):
-        mask = labels == k
-        if not mask.any():
+    labels = np.ascontiguousarray(labels)
+    h, w = labels.shape
+    count, box = _class_boxes(labels)
+    table, shifted = _shift_table(shifts)
+    oconst = np.zeros(N_CLASSES)
+    obox = np.zeros((N_CLASSES, 4), np.int64)
+    obase = np.zeros(N_CLASSES, np.int64)
+    reach = np.full(N_CLASSES, _reach(0.0, labels.shape), np.int64)
+    parts = []
+    for k, v in offsets.items():
+        if not 0 < k < N_CLASSES:
             continue
-        sdf = band_signed_distance(mask, band) if band and not mask.all() else signed_distance(mask)
-        s = None if shifts is None else shifts.get(k)
-        if s is not None and np.any(s != 0):
-            big = 4.0 * max(labels.shape)
-            sdf = ndimage.shift(np.clip(sdf, -big, big), s, order=1, mode="nearest")
-        score = sdf - offsets.get(k, 0.0)
-        take = score < best
-        out[take] = k
-        best = np.where(take, score, best)
-    return out
+        if np.ndim(v) == 0:
+            oconst[k] = float(v)
+        else:
+            obox[k] = (0, h, 0, w)
+            obase[k] = len(parts) * h * w
+            v = np.broadcast_to(np.asarray(v, dtype=np.float64), (h, w))
+            parts.append(v.reshape(-1))
+        reach[k] = _reach(float(np.max(np.abs(v))), labels.shape)
+    obuf = np.concatenate(parts) if parts else np.zeros(0)
+    return _displace(labels, count, box, reach, table, shifted, obuf, obase, obox, oconst)
+
+
+@dataclass(frozen=True)
+class _FieldBasis:
+    """Gaussian kernel from a coarse node grid to the ``n`` pixels of one image axis (see
+    :func:`_field_basis`): ``k`` (pixels x nodes, rows of unit norm) and its transpose ``kt``, per pixel
+    the node range ``[lo, hi)`` with non-zero weight, per node the pixel range ``[plo, phi)``."""
+
+    k: np.ndarray
+    kt: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    plo: np.ndarray
+    phi: np.ndarray
+
+
+@functools.lru_cache(maxsize=64)
+def _field_basis(n: int, corr: float) -> _FieldBasis:
+    """The kernel of :class:`MaskBoundaryError` along an axis of ``n`` pixels (cached, read-only).
+
+    Nodes every ``corr`` px or closer (a quarter pixel at the finest), from ``4 corr`` before the first
+    pixel to ``4 corr`` after the last; the weight of node u at pixel x is ``exp(-(x - u)² / (2 corr²))``,
+    cut beyond ``4 corr`` like ``ndimage.gaussian_filter``, each pixel's weights scaled to unit norm.
+    """
+    span = n - 1 + 8.0 * corr
+    step = span / math.ceil(span / max(corr, 0.25))
+    nodes = -4.0 * corr + step * np.arange(int(round(span / step)) + 1)
+    d = np.arange(n)[:, None] - nodes[None, :]
+    k = np.where(np.abs(d) <= 4.0 * corr, np.exp(-0.5 * (d / corr) ** 2), 0.0)
+    k /= np.sqrt(np.sum(k * k, axis=1, keepdims=True))
+    nz = k > 0
+    lo = np.argmax(nz, axis=1)
+    hi = k.shape[1] - np.argmax(nz[:, ::-1], axis=1)
+    plo = np.argmax(nz, axis=0)
+    phi = np.where(nz.any(axis=0), n - np.argmax(nz[::-1], axis=0), plo)
+    basis = _FieldBasis(k, np.ascontiguousarray(k.T), lo, hi, plo, phi)
+    for a in vars(basis).values():
+        a.flags.writeable = False
+    return basis
+
+
+@numba.njit(cache=True)
+def _field(a, ky, ylo, yhi, kxt, xplo, xphi, r0, r1, c0, c1, i0, j0, out):
+    """``out += Ky[r0:r1] · a · Kx[c0:c1]ᵀ`` with ``a`` the node noise from node (i0, j0) (banded)."""
+    ni, nj = a.shape
+    wc = c1 - c0
+    t = np.zeros((ni, wc))
+    for i in range(ni):
+        for j in range(nj):
+            aij = a[i, j]
+            jj = j0 + j
+            for c in range(max(xplo[jj], c0), min(xphi[jj], c1)):
+                t[i, c - c0] += aij * kxt[jj, c]
+    for r in range(r1 - r0):
+        for ii in range(ylo[r0 + r], yhi[r0 + r]):
+            wgt = ky[r0 + r, ii]
+            for c in range(wc):
+                out[r, c] += wgt * t[ii - i0, c]
+
+
+@numba.njit(cache=True)
+def _field_layout(labels, shift, shifted, margin, ylo, yhi, xlo, xhi):
+    """Class counts and boxes, and each present class's field window ``[r0, r1) x [c0, c1)`` (its box
+    grown by ``margin`` plus its stencil reach), node window ``[i0, i1) x [j0, j1)`` and offset into
+    one block of node noise; the last value is the block's size."""
+    h, w = labels.shape
+    count, box = _class_boxes(labels)
+    win = np.zeros((N_CLASSES, 4), np.int64)
+    nodes = np.zeros((N_CLASSES, 4), np.int64)
+    base = np.zeros(N_CLASSES, np.int64)
+    total = 0
+    for k in range(1, N_CLASSES):
+        if count[k] == 0:
+            continue
+        e = margin
+        if shifted[k]:
+            e += int(math.ceil(max(abs(shift[k, 0]), abs(shift[k, 1])))) + 1
+        win[k, 0], win[k, 1] = max(0, box[k, 0] - e), min(h, box[k, 1] + e)
+        win[k, 2], win[k, 3] = max(0, box[k, 2] - e), min(w, box[k, 3] + e)
+        nodes[k, 0], nodes[k, 1] = ylo[win[k, 0]], yhi[win[k, 1] - 1]
+        nodes[k, 2], nodes[k, 3] = xlo[win[k, 2]], xhi[win[k, 3] - 1]
+        base[k] = total
+        total += (nodes[k, 1] - nodes[k, 0]) * (nodes[k, 3] - nodes[k, 2])
+    return count, box, win, nodes, base, total
+
+
+@numba.njit(cache=True)
+def _sense_labels(labels, count, box, shift, shifted, noise, win, nodes, base, sigma, cap, ky, ylo, yhi, kxt, xplo,
+                  xphi):
+    """Each present class's field on its window (``sigma`` times the unit field, clipped to ``±cap``),
+    then :func:`_displace` with each class's reach from its own field bound."""
+    h, w = labels.shape
+    obase = np.zeros(N_CLASSES, np.int64)
+    reach = np.full(N_CLASSES, h + w, np.int64)
+    total = 0
+    for k in range(1, N_CLASSES):
+        obase[k] = total
+        total += (win[k, 1] - win[k, 0]) * (win[k, 3] - win[k, 2])
+    obuf = np.zeros(total)
+    for k in range(1, N_CLASSES):
+        if count[k] == 0:
+            continue
+        r0, r1, c0, c1 = win[k, 0], win[k, 1], win[k, 2], win[k, 3]
+        ni, nj = nodes[k, 1] - nodes[k, 0], nodes[k, 3] - nodes[k, 2]
+        f = obuf[obase[k] : obase[k] + (r1 - r0) * (c1 - c0)].reshape((r1 - r0, c1 - c0))
+        a = noise[base[k] : base[k] + ni * nj].reshape((ni, nj))
+        _field(a, ky, ylo, yhi, kxt, xplo, xphi, r0, r1, c0, c1, nodes[k, 0], nodes[k, 2], f)
+        m = 0.0
+        for r in range(r1 - r0):
+            for c in range(c1 - c0):
+                v = min(max(sigma * f[r, c], -cap), cap)
+                f[r, c] = v
+                m = max(m, abs(v))
+        reach[k] = int(math.floor(m + 0.5 + 1e-9)) + 1
+    return _displace(labels, count, box, reach, shift, shifted, obuf, obase, win, np.zeros(N_CLASSES))
 
 
 @dataclass(frozen=True)
@@ -228,29 +466,45 @@ class MaskBoundaryError:
     current promptable segmenters on small objects: Boundary IoU (Cheng et al., CVPR 2021) scores
     boundaries within d = 2 % of the image diagonal (3.6 px at 128 px) because errors of that order are
     the norm, and SAM's masks are reported coarse at thin structures (HQ-SAM, Ke et al., NeurIPS 2023).
+
+    Synthesis: Gaussian-filtered white noise, with the white noise on a node grid no coarser than the
+    correlation length, ``F = Ky · A · Kxᵀ`` (A standard normal on the nodes, K of :func:`_field_basis`).
+    Its covariance is the lattice sum of Gaussian products, equal to the continuous one,
+    ``σ² exp(-d² / (4 corr²))``, up to a relative ``2 exp(-π²) ≈ 2·10⁻⁴`` per axis (Poisson summation),
+    and the unit-norm kernel rows make the marginal standard deviation exactly ``σ`` at every pixel.
+    A field can be drawn on a window only: it is the same field restricted there (same nodes, same law).
     """
 
     sigma_px: float = 1.0
     corr_px: float = 3.0
 
+    def scaled(self, width: int) -> tuple[float, float]:
+        """(σ, correlation) in px at an image ``width`` px wide."""
+        scale = width / REFERENCE_RESOLUTION
+        return self.sigma_px * scale, max(self.corr_px * scale, 1e-6)
+
+    def bases(self, shape: tuple[int, int]) -> tuple[_FieldBasis, _FieldBasis]:
+        """The row and column kernels of an image of ``shape`` (cached)."""
+        corr = self.scaled(shape[1])[1]
+        return _field_basis(shape[0], corr), _field_basis(shape[1], corr)
+
+    def window(
+        self, shape: tuple[int, int], rng: np.random.Generator, r0: int, r1: int, c0: int, c1: int
+    ) -> np.ndarray:
+        """One class's field (px) on the pixel window ``[r0, r1) x [c0, c1)`` of an image of ``shape``."""
+        by, bx = self.bases(shape)
+        i0, i1, j0, j1 = by.lo[r0], by.hi[r1 - 1], bx.lo[c0], bx.hi[c1 - 1]
+        out = np.zeros((r1 - r0, c1 - c0))
+        a = rng.standard_normal((i1 - i0, j1 - j0))
+        _field(a, by.k, by.lo, by.hi, bx.kt, bx.plo, bx.phi, r0, r1, c0, c1, i0, j0, out)
+        return self.scaled(shape[1])[0] * out
+
     def fields(
         self, shape: tuple[int, int], rng: np.random.Generator, classes: Any = None
     ) -> dict[int, np.ndarray]:
-        """One displacement field (px) per class for an image of ``shape``.
-
-        The white noise of every class is drawn (the stream does not depend on what is in view); only
-        the fields of ``classes`` (default: all) are filtered and returned.
-        """
-        scale = shape[1] / REFERENCE_RESOLUTION
-        corr = max(self.corr_px * scale, 1e-6)
-        norm = 2.0 * math.sqrt(math.pi) * corr  # unit variance of Gaussian-filtered 2-D white noise
-        noise = {k: rng.standard_normal(shape) for k in range(1, N_CLASSES)}
-        wanted = noise.keys() if classes is None else set(classes)
-        return {
-            k: self.sigma_px * scale * norm * ndimage.gaussian_filter(w, corr, mode="wrap")
-            for k, w in noise.items()
-            if k in wanted
-        }
+        """One displacement field (px) per class for an image of ``shape`` (``classes``: default all)."""
+        wanted = range(1, N_CLASSES) if classes is None else sorted(set(classes) - {0})
+        return {k: self.window(shape, rng, 0, shape[0], 0, shape[1]) for k in wanted}
 
 
 @dataclass
@@ -264,7 +518,8 @@ class TrackingDrift:
     frame's mask into the next, so their errors persist over frames instead of averaging out; we take
     the drift at half the per-frame boundary error with a correlation time of 10 frames (0.5 s at the
     50 ms control period, ρ = 0.9). The state restarts from the stationary law after lost tracking
-    (the tracker re-initialises).
+    (the tracker re-initialises). Observed only every k frames, the offset advances by the k-step law
+    ``x = ρ^k x' + sqrt(1 - ρ^{2k}) σ ε`` (exact for the AR(1) process).
     """
 
     sigma_px: float = 0.5
@@ -275,15 +530,21 @@ class TrackingDrift:
         """Forget the offsets (drawn afresh from the stationary law at the next step)."""
         self.state = {}
 
-    def step(self, view: str, width: int, rng: np.random.Generator) -> dict[int, np.ndarray]:
-        """Advance and return this view's per-class offsets (rows, cols) px."""
+    def step(self, view: str, width: int, rng: np.random.Generator, frames: int = 1) -> dict[int, np.ndarray]:
+        """Advance by ``frames`` frames (since this view's last step) and return its per-class offsets
+        (rows, cols) px."""
+        if not (isinstance(frames, int | np.integer) and frames >= 1):
+            raise ValueError(f"frames={frames!r} must be an integer >= 1")
         s = self.sigma_px * width / REFERENCE_RESOLUTION
         prev = self.state.get(view)
         eps = rng.standard_normal((N_CLASSES, 2))
         if prev is None:
             x = s * eps
-        else:
+        elif frames == 1:
             x = self.rho * prev + math.sqrt(1.0 - self.rho**2) * s * eps
+        else:
+            rk = self.rho ** int(frames)
+            x = rk * prev + math.sqrt(1.0 - rk * rk) * s * eps
         self.state[view] = x
         return {k: x[k] for k in range(1, N_CLASSES)}
 
@@ -359,28 +620,62 @@ class SensedSegmenter:
         if p.drift is not None:
             p.drift.reset()
 
-    def _corrupt_view(self, name: str, view: View) -> View:
+    def _sensed_labels(self, name: str, labels: np.ndarray, elapsed: int) -> np.ndarray:
+        """One view's labels through the boundary field and the tracking drift (compiled).
+
+        Each present class's field is drawn only on the window where it can act: its bounding box
+        grown by the reach (:func:`_reach`) of a field bounded by 6 σ plus the stencil reach of its
+        shift. Excursions beyond 6 σ (probability below 10⁻⁸ per pixel) are clipped to it.
+        """
+        p, rng = self.profile, self.rng
+        labels = np.ascontiguousarray(labels)
+        h, w = labels.shape
+        if p.drift is not None:
+            p.drift.step(name, w, rng, elapsed)
+            shift = p.drift.state[name]
+        else:
+            shift = np.zeros((N_CLASSES, 2))
+        shifted = np.any(shift != 0, axis=1)
+        if p.boundary is None:
+            count, box = _class_boxes(labels)
+            reach = np.full(N_CLASSES, _reach(0.0, (h, w)), np.int64)
+            empty = np.zeros((N_CLASSES, 4), np.int64)
+            return _displace(labels, count, box, reach, shift, shifted, np.zeros(0), np.zeros(N_CLASSES, np.int64),
+                             empty, np.zeros(N_CLASSES))
+        sigma = p.boundary.scaled(w)[0]
+        by, bx = p.boundary.bases((h, w))
+        cap = 6.0 * sigma
+        count, box, win, nodes, base, total = _field_layout(
+            labels, shift, shifted, _reach(cap, (h, w)), by.lo, by.hi, bx.lo, bx.hi
+        )
+        noise = rng.standard_normal(total)
+        return _sense_labels(labels, count, box, shift, shifted, noise, win, nodes, base, sigma, cap, by.k, by.lo,
+                             by.hi, bx.kt, bx.plo, bx.phi)
+
+    def _corrupt_view(self, name: str, view: View, elapsed: int = 1) -> View:
         p, rng = self.profile, self.rng
         labels, depth = view.labels, view.depth
         if p.boundary is not None or p.drift is not None:
-            present = np.flatnonzero(np.bincount(labels.ravel(), minlength=N_CLASSES))
-            offsets = p.boundary.fields(labels.shape, rng, present) if p.boundary is not None else {}
-            shifts = p.drift.step(name, labels.shape[1], rng) if p.drift is not None else None
-            labels = displace_boundaries(labels, offsets, shifts).astype(view.labels.dtype)
+            labels = self._sensed_labels(name, labels, elapsed).astype(view.labels.dtype, copy=False)
         if p.depth is not None and name in p.depth:
             depth = p.depth[name].apply(depth, rng)
         if p.dropout is not None:
             depth = p.dropout.apply(depth, rng)
         return View(view.camera, labels, depth)
 
-    def segment(self, frames: Frames) -> Observation:
-        """The wrapped segmenter's observation of the frames as the profile's sensors deliver them."""
+    def segment(self, frames: Frames, elapsed: int = 1) -> Observation:
+        """The wrapped segmenter's observation of the frames as the profile's sensors deliver them.
+
+        ``elapsed``: frames (control periods) since the previous observation; the tracking drift
+        advances by that many steps of its AR(1) law. The wrapped segmenter's per-frame error
+        probabilities stay per observation.
+        """
         p = self.profile
         if not p.sources:
             return self.segmenter.segment(frames)
         sensed = Frames(
-            self._corrupt_view("side", frames.side),
-            self._corrupt_view("wrist", frames.wrist),
+            self._corrupt_view("side", frames.side, elapsed),
+            self._corrupt_view("wrist", frames.wrist, elapsed),
             frames.time_s,
             dict(frames.extras),
         )
