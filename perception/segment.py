@@ -31,6 +31,23 @@ _NEIGHBOURS = np.array([(0, 1), (1, 0), (0, -1), (-1, 0)])
 
 # ------------------------------------------------------------------------------ compiled kernels
 @numba.njit(cache=True)
+def _extent(labels, other):
+    """Bounding box ``r0, r1, c0, c1`` of the non-zero pixels of ``labels`` and ``other`` (empty: 0s)."""
+    h, w = labels.shape
+    r0, r1, c0, c1 = h, 0, w, 0
+    for r in range(h):
+        for c in range(w):
+            if labels[r, c] != 0 or other[r, c] != 0:
+                r0 = min(r0, r)
+                r1 = r + 1
+                c0 = min(c0, c)
+                c1 = max(c1, c + 1)
+    if r1 == 0:
+        return 0, 0, 0, 0
+    return r0, r1, c0, c1
+
+
+@numba.njit(cache=True)
 def _boundary_pixels(labels):
     """Flat indices (raster order) of the pixels with a differently labelled in-image 4-neighbour."""
     h, w = labels.shape
@@ -148,10 +165,11 @@ def _track(labels, prev, comp, size, min_new, small_px, max_carry, carry):
     h, w = labels.shape
     out = labels.copy()
     n = size.size - 1
+    r0, r1, c0, c1 = _extent(labels, prev)  # every pixel outside is background in both
     near = np.zeros(n + 1, np.bool_)
     small = False
-    for r in range(h):
-        for c in range(w):
+    for r in range(r0, r1):
+        for c in range(c0, c1):
             i = comp[r, c]
             if i == 0 or size[i] >= min_new or near[i]:
                 continue
@@ -175,8 +193,8 @@ def _track(labels, prev, comp, size, min_new, small_px, max_carry, carry):
             _set_components(out, comp, drop, 0)
     before = np.zeros(N_CLASSES, np.int64)
     now = np.zeros(N_CLASSES, np.int64)
-    for r in range(h):
-        for c in range(w):
+    for r in range(r0, r1):
+        for c in range(c0, c1):
             if 0 <= prev[r, c] < N_CLASSES:
                 before[prev[r, c]] += 1
             if 0 <= out[r, c] < N_CLASSES:
@@ -185,8 +203,8 @@ def _track(labels, prev, comp, size, min_new, small_px, max_carry, carry):
     for k in range(1, N_CLASSES):
         if before[k] >= 4 * min_new and now[k] < 0.5 * before[k]:
             restored = False
-            for r in range(h):
-                for c in range(w):
+            for r in range(r0, r1):
+                for c in range(c0, c1):
                     v = out[r, c]
                     if prev[r, c] == k and v > 0 and v != k:
                         if v < N_CLASSES:
@@ -198,8 +216,8 @@ def _track(labels, prev, comp, size, min_new, small_px, max_carry, carry):
     carried = 0
     for k in range(1, N_CLASSES):
         if now[k] == 0 and 0 < before[k] <= 4 * small_px and carry[k] < max_carry:
-            for r in range(h):
-                for c in range(w):
+            for r in range(r0, r1):
+                for c in range(c0, c1):
                     if prev[r, c] == k and out[r, c] == 0:
                         out[r, c] = k
                         now[k] += 1

@@ -80,14 +80,36 @@ class StereoDepthNoise:
 
     def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Noisy, quantised copy of a z-depth image (float32 mm; 0 = no return)."""
-        out = depth.astype(np.float64)
-        hit = out > 0
-        z = out[hit]
-        z = z + rng.standard_normal(z.shape) * self.rms_mm(z)
-        if self.depth_unit_mm > 0:
-            z = np.round(z / self.depth_unit_mm) * self.depth_unit_mm
-        out[hit] = np.maximum(z, self.depth_unit_mm or 1e-3)
-        return out.astype(np.float32)
+        depth = np.ascontiguousarray(depth)
+        eps = rng.standard_normal(_count_returns(depth))
+        gain = self.subpixel / (self.focal_px * self.baseline_mm)
+        return _stereo_noise(depth, eps, gain, self.depth_unit_mm, self.depth_unit_mm or 1e-3)
+
+
+@numba.njit(cache=True)
+def _count_returns(depth):
+    n = 0
+    for z in depth.flat:
+        n += z > 0
+    return n
+
+
+@numba.njit(cache=True)
+def _stereo_noise(depth, eps, gain, unit, floor):
+    """:meth:`StereoDepthNoise.apply` with its normal draws ``eps`` (one per return, raster order)."""
+    out = np.empty(depth.shape, np.float32)
+    flat = out.reshape(-1)
+    k = 0
+    for i, d in enumerate(depth.flat):
+        z = np.float64(d)
+        if z > 0:
+            z = z + eps[k] * (z * z * gain)
+            k += 1
+            if unit > 0:
+                z = np.rint(z / unit) * unit
+            z = max(z, floor)
+        flat[i] = z
+    return out
 
 
 # Side camera: a D435 (fixed, ~0.5 m from the hole: inside its 0.3-3 m optimal range). Datasheet:
