@@ -637,6 +637,7 @@ class SensedSegmenter:
         self.rng = np.random.default_rng(np.random.SeedSequence([0 if seed is None else int(seed), SENSING_STREAM]))
         p = self.profile
         self.bias = {}
+        self._believed_cameras: dict[str, tuple[Camera, Camera]] = {}
         if p.calibration is not None:
             self.bias = {v: p.calibration.sample(self.rng) for v in ("side", "wrist")}
         if p.drift is not None:
@@ -705,8 +706,14 @@ class SensedSegmenter:
         if not obs.valid and p.drift is not None:
             p.drift.reset()
         if self.bias:
-            obs.side = View(CalibrationBias.believed(obs.side.camera, self.bias["side"]), obs.side.labels,
-                            obs.side.depth)
-            obs.wrist = View(CalibrationBias.believed(obs.wrist.camera, self.bias["wrist"]), obs.wrist.labels,
-                             obs.wrist.depth)
+            obs.side = View(self._believed("side", obs.side.camera), obs.side.labels, obs.side.depth)
+            obs.wrist = View(self._believed("wrist", obs.wrist.camera), obs.wrist.labels, obs.wrist.depth)
         return obs
+
+    def _believed(self, name: str, camera: Camera) -> Camera:
+        """The believed camera of a view; kept while the renderer hands over the same (immutable) camera."""
+        cached = self._believed_cameras.get(name)
+        if cached is None or cached[0] is not camera:
+            cached = (camera, CalibrationBias.believed(camera, self.bias[name]))
+            self._believed_cameras[name] = cached
+        return cached[1]

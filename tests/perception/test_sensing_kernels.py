@@ -86,19 +86,25 @@ def _displaced_stats(sensed_labels, frames, n_rounds):
 
 
 def test_displaced_masks_match_the_reference_in_distribution(frames64):
-    # realistic boundary field + drift on rendered 64 px views: per class, the mean and spread of the
-    # area change and of the number of changed pixels agree (means within 4 standard errors + 1 px)
+    # realistic boundary field + drift (drawn afresh from its stationary law, so that the samples are
+    # independent) on rendered 64 px views: per class, the mean and spread of the area change and of the
+    # number of changed pixels agree (means within 4 standard errors + 1 px)
     seg_new = SensedSegmenter(OracleSegmenter(), "realistic")
     seg_new.reset(1)
     prof = ref.make_profile("realistic")
     rng = np.random.default_rng(2)
 
     def ref_labels(name, lab):
+        prof.drift.reset()
         present = np.flatnonzero(np.bincount(lab.ravel(), minlength=5))
         offsets = prof.boundary.fields(lab.shape, rng, present)
         return ref.displace_boundaries(lab, offsets, prof.drift.step(name, lab.shape[1], rng))
 
-    a_new, d_new = _displaced_stats(lambda n, lab: seg_new._sensed_labels(n, lab, 1), frames64, 25)
+    def new_labels(name, lab):
+        seg_new.profile.drift.reset()
+        return seg_new._sensed_labels(name, lab, 1)
+
+    a_new, d_new = _displaced_stats(new_labels, frames64, 25)
     a_old, d_old = _displaced_stats(ref_labels, frames64, 25)
     for stats_new, stats_old in ((a_new, a_old), (d_new, d_old)):
         for k in range(1, 5):
