@@ -166,10 +166,11 @@ def test_tip_bound_window_leaves_every_estimate_unchanged(monkeypatch):
             e = est.estimate(obs, grasp=case.grasp)
             windowed.append(e.g)
             if e.valid:
-                w = module._piece_window(obs.side.camera, e.tip - 20 * e.rod_axis, e.rod_axis, 2.0, 15.0, 25.0)
-                narrowed += int(w.mean() < 0.5)
+                r0, r1, c0, c1 = module._piece_window(obs.side.camera, e.tip - 20 * e.rod_axis, e.rod_axis, 2.0,
+                                                      15.0, 25.0)
+                narrowed += int((r1 - r0) * (c1 - c0) < 0.5 * np.prod(obs.side.camera.shape))
             with monkeypatch.context() as m:
-                m.setattr(module, "_piece_window", lambda camera, *a: np.ones(camera.shape, bool))
+                m.setattr(module, "_piece_window", lambda camera, *a: (0, camera.shape[0], 0, camera.shape[1]))
                 full.append(est.estimate(obs, grasp=case.grasp).g)
     np.testing.assert_array_equal(np.array(windowed), np.array(full))
     assert narrowed >= 8  # the window really leaves most of the image out
