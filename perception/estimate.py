@@ -415,7 +415,7 @@ def _square(holder, p0, n, e1, e2, band):
 
 # Normal equations are solved by Cholesky; when a pivot falls below this fraction of its diagonal the
 # system is near rank-deficient and the least-squares solver (minimum-norm, SVD) takes over.
-_PIVOT_FRACTION = 1e-8
+_PIVOT_FRACTION = 1e-4
 
 
 @numba.njit(cache=True)
