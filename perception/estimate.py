@@ -17,6 +17,13 @@ calibrated; the wrist pose comes with the observation). Then:
   the fitted axis, minimal rotation from the world axes) via :func:`core.geometry.g_from_tip`.
 
 Filtering over time is the controller's job; this returns one measurement per observation.
+
+Implementation: numba kernels (cached on disk), whole-image passes only where a pass is needed. One
+4-connected labelling of all classes per view; world points and pixel rays are computed per pixel from
+the calibration, and only for the pixels used (hole boundary, tip window); the Gauss–Newton fits solve
+their 2 × 2 / 4 × 4 normal equations directly, with LAPACK least squares where they are near singular.
+``tests/support/perception_reference/estimate.py`` is the same algorithm in numpy/scipy;
+``tests/perception/test_estimate_kernel.py`` checks that both give the same estimates.
 """
 
 from __future__ import annotations
@@ -605,10 +612,10 @@ def _fit_cylinder_ls(points, radius, axis0, iterations):
             s = w0 * t[0] + w1 * t[1] + w2 * t[2]
             p0, p1, p2 = w0 - s * t[0], w1 - s * t[1], w2 - s * t[2]
             rho = max(np.sqrt(p0 * p0 + p1 * p1 + p2 * p2), 1e-9)
-            p0, p1, p2 = p0 / rho, p1 / rho, p2 / rho
             ri = rho - radius
-            n1 = -(p0 * e1[0] + p1 * e1[1] + p2 * e1[2])
-            n2 = -(p0 * e2[0] + p1 * e2[1] + p2 * e2[2])
+            inv = -1.0 / rho
+            n1 = (p0 * e1[0] + p1 * e1[1] + p2 * e1[2]) * inv
+            n2 = (p0 * e2[0] + p1 * e2[1] + p2 * e2[2]) * inv
             j0, j1, j2, j3 = n1, n2, n1 * s, n2 * s
             a00 += j0 * j0
             a10 += j1 * j0
