@@ -81,13 +81,22 @@ def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndar
     position, target, up = (np.asarray(v, dtype=float) for v in (position, target, up))
     z = target - position
     z /= np.linalg.norm(z)
-    x = np.cross(z, up)
+    x = _cross(z, up)
     n = np.linalg.norm(x)
     if n < 1e-9:
         raise ValueError("look_at: the up vector is parallel to the viewing direction")
     x /= n
-    y = np.cross(z, x)  # image down
-    return np.stack([x, y, z], axis=1)
+    y = _cross(z, x)  # image down
+    rot = np.empty((3, 3))
+    rot[:, 0], rot[:, 1], rot[:, 2] = x, y, z
+    return rot
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, same arithmetic (every wrist camera needs two: it is per frame)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 @functools.lru_cache(maxsize=32)
@@ -179,7 +188,7 @@ def side_camera(resolution: int | tuple[int, int] = 64) -> Camera:
     w, h = _wh(resolution)
     pos = np.asarray(SIDE_POSITION, dtype=float)
     rot = look_at(pos, np.asarray(SIDE_TARGET), np.array([0.0, 0.0, 1.0]))
-    return Camera("side", Intrinsics.from_fov(w, h, SIDE_FOV_DEG), pos, rot)
+    return Camera("side", _intrinsics(w, h, SIDE_FOV_DEG), pos, rot)
 
 
 def wrist_camera(
@@ -192,7 +201,13 @@ def wrist_camera(
     pos = c + R @ np.asarray(WRIST_OFFSET_MM)
     target = c + R @ np.asarray(WRIST_TARGET_MM)
     rot = look_at(pos, target, R[:, 2])
-    return Camera("wrist", Intrinsics.from_fov(w, h, WRIST_FOV_DEG), pos, rot)
+    return Camera("wrist", _intrinsics(w, h, WRIST_FOV_DEG), pos, rot)
+
+
+@functools.lru_cache(maxsize=32)
+def _intrinsics(width: int, height: int, fov_deg: float) -> Intrinsics:
+    """``Intrinsics.from_fov``, built once per size (immutable; the wrist camera is rebuilt every frame)."""
+    return Intrinsics.from_fov(width, height, fov_deg)
 
 
 def _wh(resolution: int | tuple[int, int]) -> tuple[int, int]:
