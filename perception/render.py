@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -383,7 +384,10 @@ def _cast_views(views, nodes, radius, box_c, box_r, box_h, best):
 
 
 class _Cache:
-    """Least-recently-used arrays keyed by value within a byte budget; an evicted entry's arrays are reused."""
+    """Least-recently-used arrays keyed by value within a byte budget; an evicted entry's arrays are reused.
+
+    The two most recent entries are never evicted, so the (at most two) views of one render keep theirs.
+    """
 
     def __init__(self, budget_bytes: int) -> None:
         self._items: OrderedDict = OrderedDict()
@@ -419,6 +423,7 @@ class _Cache:
 _RAYS = _Cache(_CACHE_BYTES)  # camera → packed calibration [16] and world ray directions [H·W, 3]
 _HOLDERS = _Cache(_CACHE_BYTES)  # camera + holder placement → holder labels, ray parameters, depth
 _SCRATCH: dict[int, np.ndarray] = {}  # nearest-hit ray parameter per pixel, by pixel count
+_LOCK = threading.Lock()  # the caches recycle arrays and the scratch is shared: one render at a time
 
 
 @functools.lru_cache(maxsize=8)
@@ -477,6 +482,13 @@ def _holder(key: tuple, cam: np.ndarray, dirs: np.ndarray, camera: Camera, scene
 
 def _render(cameras: tuple[Camera, ...], scene: Scene) -> list[View]:
     """Labels and depth of each camera's view of one scene (one compiled call for all of them)."""
+    with _LOCK:
+        return _render_locked(cameras, scene)
+
+
+def _render_locked(cameras: tuple[Camera, ...], scene: Scene) -> list[View]:
+    if len(cameras) > 2:
+        raise ValueError(f"at most two cameras per render, got {len(cameras)}")
     views, shapes = [], []
     for camera in cameras:
         h, w = camera.shape
