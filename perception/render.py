@@ -121,7 +121,7 @@ def _hit_segment(o, d, nodes, seg_u, seg_len, k, n_seg, r2):
     return best
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _pixel_span(lo, hi, f, c, n):
     """First and last pixel index (first > last: none) whose centre ray's angle may lie in [lo, hi].
 
@@ -153,7 +153,7 @@ def _pixel_span(lo, hi, f, c, n):
     return first, last
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sphere_span(a, z, rho, f, c, n):
     """Pixel span (one image direction) of a sphere at camera-frame (a, z) in that direction's plane."""
     d2 = a * a + z * z
@@ -164,7 +164,7 @@ def _sphere_span(a, z, rho, f, c, n):
     return _pixel_span(theta - beta, theta + beta, f, c, n)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _corner_span(q, axis, f, c, n):
     """Pixel span (image direction ``axis``: 0 columns, 1 rows) of the convex hull of camera-frame points q."""
     a0 = math.atan2(q[0, axis], q[0, 2])
@@ -183,7 +183,7 @@ def _corner_span(q, axis, f, c, n):
     return _pixel_span(a0 + lo, a0 + hi, f, c, n)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _to_camera(cam, x, y, z, out, row):
     """Camera-frame coordinates of world point (x, y, z) into ``out[row]`` (cam: origin, R_wc rows, K)."""
     px, py, pz = x - cam[0], y - cam[1], z - cam[2]
