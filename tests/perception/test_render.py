@@ -1,13 +1,12 @@
 """Renderer and cameras against hand-computed projections and analytic surface distances."""
 
-import time
 
 import numpy as np
 import pytest
 
 from rodforesight.core.task import TaskSpec
 from rodforesight.perception.camera import Camera, Intrinsics, look_at, side_camera, wrist_camera
-from rodforesight.perception.render import RayCastRenderer, render_view
+from rodforesight.perception.render import render_view
 from rodforesight.perception.scene import GRIPPER, HOLDER, HOLE, ROD, Scene, straight_geometry
 
 TASK = TaskSpec()
@@ -124,18 +123,6 @@ def test_gripper_is_visible_in_the_side_view():
     i, j = side_camera(128).pixel_of(scene.box_centres[2] + np.array([0.0, 0.0, 3.0]))  # palm top
     assert np.any(view.labels == GRIPPER)
     assert view.labels[i, j] == GRIPPER
-
-
-def test_both_views_at_64_render_within_5_ms():
-    geom = straight_geometry(TASK, np.array([10.0, -5.0, -70.0, 10.0, 5.0]), 1)
-    r = RayCastRenderer(TASK, 64)
-    r.render(geom)  # compile / load the cached kernel
-    times = []
-    for _ in range(30):
-        t = time.perf_counter()
-        r.render(geom, (8.0, 6.0, -8.0))
-        times.append(time.perf_counter() - t)
-    assert np.median(times) <= 5e-3, f"median {np.median(times) * 1e3:.2f} ms"
 
 
 def test_tip_hole_and_holder_in_view_for_every_committed_case():

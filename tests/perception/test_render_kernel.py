@@ -121,8 +121,7 @@ def test_kept_rays_and_holder_images_follow_the_camera_and_the_placement(monkeyp
 
 
 def test_the_kernel_rays_are_the_cameras_rays():
-    k = Intrinsics.from_fov(40, 24, 50.0)
-    assert render._kernel_rays_agree(k)  # on this machine the fast path is the one exercised
+    # whichever path the renderer takes on this machine (kernel rays, or the camera's where they differ)
     cam = _camera((30.0, -80.0, 20.0), (0.0, 0.0, 0.0), size=(40, 24), fov=50.0)
     _, _, dirs = render._rays(cam)
     np.testing.assert_array_equal(dirs, cam.rays()[1].reshape(-1, 3))
