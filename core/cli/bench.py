@@ -176,7 +176,7 @@ def _reference_paths() -> dict:
     def render_frames(renderer, geometry, offset):
         scene = renderer.scene(geometry, offset)
         side, wrist = (render.render_view(cam, scene) for cam in renderer.cameras(scene))
-        return render.Frames(side=side, wrist=wrist, time_s=float(geometry.time_s),
+        return sensing.Frames(side=side, wrist=wrist, time_s=float(geometry.time_s),
                              extras={"gripper_position": scene.gripper_position.copy(),
                                      "gripper_rotation": scene.gripper_rotation.copy()})
 
@@ -206,13 +206,13 @@ def run_perception(args: argparse.Namespace) -> int:
           f"median of {rows[0]['frames']} observations; {cpu}"
           f"{'' if args.cpu is None else f', pinned to CPU {args.cpu}'}; load average {load}")
     print(f"{'path':<10}{'sensing':<11}" + "".join(f"{p + ' ms':>13}" for p in PARTS) + f"{'total ms':>10}"
-          f"{'obs/s':>8}")
+          f"{'cpu ms':>8}{'obs/s':>8}")
     for r in rows:
         print(f"{r['path']:<10}{r['sensing']:<11}" + "".join(f"{r[p + '_ms']:>13.2f}" for p in PARTS)
-              + f"{r['total_ms']:>10.2f}{r['frames_per_s']:>8.1f}")
+              + f"{r['total_ms']:>10.2f}{r['cpu_ms']:>8.2f}{r['frames_per_s']:>8.1f}")
     for r in rows:
         if "speedup" in r:
             x = r["speedup"]
             print(f"speed-up over the reference ({r['sensing']}): "
-                  + ", ".join(f"{k} {x[k]:.1f}x" for k in (*PARTS, "total")))
+                  + ", ".join(f"{k} {x[k]:.1f}x" for k in (*PARTS, "total", "cpu")))
     return 0

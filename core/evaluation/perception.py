@@ -175,10 +175,11 @@ def bench_perception(
     segmenter's time less the wrapped segmenter's); the segmenter; the geometry estimate; and their total.
     Frames: each case's initial pose and one hand-off sample (straight rods), each processed ``repeats``
     times as consecutive frames of one episode; the first pass is a warm-up (compiled kernels load), left
-    out of the medians. ``reference``: factories of another implementation of the same stages
-    (``render(renderer, geometry, offset)``, ``sensed(inner, profile)``, ``segmenter(**options)``,
-    ``estimator(task)``), timed on the same frames as the ``reference`` path, with the product's
-    ``speedup`` over it.
+    out of the medians. ``cpu_ms``: the median CPU time of the whole observation (the thread's own time,
+    which a loaded machine's pre-emption does not inflate). ``reference``: factories of another
+    implementation of the same stages (``render(renderer, geometry, offset)``, ``sensed(inner, profile)``,
+    ``segmenter(**options)``, ``estimator(task)``), timed on the same frames as the ``reference`` path,
+    with the product's ``speedup`` over it.
     """
     if repeats < 1:
         raise ValueError(f"repeats={repeats} must be >= 1")
@@ -198,7 +199,7 @@ def bench_perception(
             else:
                 inner = ref["segmenter"](**dict(cfg.segmenter.options))
                 seg = ref["sensed"](inner, profile)
-            times: dict[str, list[float]] = {k: [] for k in ("render", "sensed", "inner", "estimate")}
+            times: dict[str, list[float]] = {k: [] for k in ("render", "sensed", "inner", "estimate", "cpu")}
             inner_times: list[float] = []
             inner.segment = _Timed(inner.segment, inner_times)
             parts: dict[float, tuple] = {}
@@ -215,6 +216,7 @@ def bench_perception(
                     seg.reset(case.seed)
                     for _ in range(1 if warm else repeats):
                         del inner_times[:]
+                        c0 = time.thread_time()
                         t0 = time.perf_counter()
                         frames = renderer.render(geometry, case.hole_offset_mm) if ref is None else \
                             ref["render"](renderer, geometry, case.hole_offset_mm)
@@ -223,7 +225,9 @@ def bench_perception(
                         t2 = time.perf_counter()
                         estimator.estimate(obs, rod_diameter_mm=case.diameter_mm, grasp=case.grasp)
                         t3 = time.perf_counter()
+                        c3 = time.thread_time()
                         if not warm:
+                            times["cpu"].append(c3 - c0)
                             times["render"].append(t1 - t0)
                             times["sensed"].append(t2 - t1)
                             times["inner"].append(sum(inner_times))
@@ -234,10 +238,11 @@ def bench_perception(
             total = sum(per.values())
             row = {"path": path, "sensing": profile, "frames": len(total),
                    **{f"{k}_ms": 1e3 * float(np.median(per[k])) for k in PARTS},
-                   "total_ms": 1e3 * float(np.median(total)), "frames_per_s": 1.0 / float(np.median(total))}
+                   "total_ms": 1e3 * float(np.median(total)), "frames_per_s": 1.0 / float(np.median(total)),
+                   "cpu_ms": 1e3 * float(np.median(times["cpu"]))}
             by_path[path] = row
             rows.append(row)
         if "reference" in by_path:
             fast, slow = by_path["compiled"], by_path["reference"]
-            fast["speedup"] = {k: slow[f"{k}_ms"] / max(fast[f"{k}_ms"], 1e-9) for k in (*PARTS, "total")}
+            fast["speedup"] = {k: slow[f"{k}_ms"] / max(fast[f"{k}_ms"], 1e-9) for k in (*PARTS, "total", "cpu")}
     return rows
