@@ -101,8 +101,8 @@ class RunConfig:
     segmenter: Component = field(default_factory=lambda: Component("noisy"))
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     stage1: Component = field(default_factory=lambda: Component("servo"))
-    stage2: Component = field(default_factory=lambda: Component("expert"))
-    world_model: Component = field(default_factory=lambda: Component("none"))
+    stage2: Component = field(default_factory=lambda: Component("diffusion"))  # the shipped learned system
+    world_model: Component = field(default_factory=lambda: Component("gru"))
     selector: Component = field(default_factory=lambda: Component("paper"))  # Stage 2 chunk selection
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     output_dir: str = "runs"

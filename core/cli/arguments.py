@@ -110,12 +110,39 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=nonneg_int, help="run seed (sets seed)")
 
 
+def add_controller_args(p: argparse.ArgumentParser) -> None:
+    """``--stage2 NAME`` and ``--world-model NAME|none`` over the configured controller (by default the
+    shipped learned system: the diffusion policy with the GRU world model)."""
+    p.add_argument("--stage2", help="Stage 2 policy by registered name (default: the configured one, diffusion); "
+                                    "e.g. --stage2 expert for the privileged expert")
+    p.add_argument("--world-model", help="world model by registered name, or none (default: the configured one, "
+                                         "gru, with the configured policy; none with another --stage2)")
+
+
+def controller_overrides(args: argparse.Namespace, configured: RunConfig) -> list[str]:
+    """``--set`` assignments for ``--stage2`` / ``--world-model``: a world model is trained for one policy,
+    so naming another policy without ``--world-model`` runs it without one."""
+    stage2, world_model = getattr(args, "stage2", None), getattr(args, "world_model", None)
+    out = []
+    if stage2:
+        out.append(f'stage2.type="{stage2}"')
+        if not world_model and stage2 != configured.stage2.type:
+            world_model = "none"
+    if world_model:
+        out.append(f'world_model.type="{world_model}"')
+    return out
+
+
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """Resolve the run config from the common arguments and validate its plugins (names, roles, options)."""
     check_config_file(getattr(args, "config", None))
     overrides = list(getattr(args, "overrides", []) or []) + executor_overrides(args)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
+    if getattr(args, "stage2", None) or getattr(args, "world_model", None):
+        configured = load_config(getattr(args, "config", None), overrides, getattr(args, "backend", None),
+                                 getattr(args, "materials", None))
+        overrides += controller_overrides(args, configured)
     cfg = load_config(getattr(args, "config", None), overrides, getattr(args, "backend", None),
                       getattr(args, "materials", None))
     # every configured plugin (name, role, options) is checked here, before any command does work

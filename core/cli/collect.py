@@ -42,6 +42,8 @@ from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.task import ONE_STAGE_TASK
 
 PAPER_SAMPLES = 6654
+#: the demonstrator of every collection (before the user's --set overrides)
+EXPERT_OVERRIDES = ('stage2.type="expert"', 'world_model.type="none"')
 #: the one-stage spec of a full-task collection (before the user's --set overrides)
 FULL_TASK_OVERRIDES = ('stage2.type="full-task-expert"', *ONE_STAGE_TASK)
 
@@ -141,10 +143,12 @@ def run(args) -> int:
     if args.noise is not None and args.full_task:
         raise ValueError("--noise and --full-task cannot be combined: DART noise is injected into the Stage 2 "
                          "expert, the full-task set is recorded with the full-task expert")
+    # the demonstrator is named here, whatever the configured Stage 2: the privileged expert, without a
+    # world model (the user's --set may still name another expert)
+    ours = [*EXPERT_OVERRIDES, *(FULL_TASK_OVERRIDES if args.full_task else ())]
+    args.overrides = [*ours, *args.overrides]  # ours first: the user's --set may change the one-stage spec
     if args.noise is not None:
         args.overrides += ['stage2.type="noisy-expert"', f"stage2.options.noise={args.noise}"]
-    if args.full_task:  # ours first: the user's --set may change the one-stage spec
-        args.overrides = [*FULL_TASK_OVERRIDES, *args.overrides]
     cfg = config_from_args(args)
     opts = collect_options(args)
     out = out_dir(args.out)

@@ -9,6 +9,7 @@ import sys
 from rodforesight.core.cli.arguments import (
     add_case_args,
     add_config_args,
+    add_controller_args,
     add_executor_args,
     cases_from_args,
     config_from_args,
@@ -26,8 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_args(p)
     add_case_args(p)
     add_executor_args(p)
-    p.add_argument("--stage2", help="Stage 2 policy by registered name (sets stage2.type)")
-    p.add_argument("--world-model", help="world model by registered name, or none (sets world_model.type)")
+    add_controller_args(p)
     p.add_argument("--limit", type=positive_int, help="only the first N cases")
     p.add_argument("--out", required=True, help="report folder (re-running resumes: finished cases are kept)")
     p.add_argument("--frames", action="store_true", help="also write PNGs of both views at hand-off and end")
@@ -37,10 +37,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the table (or JSON summary)."""
-    if args.stage2:
-        args.overrides.append(f'stage2.type="{args.stage2}"')
-    if args.world_model:
-        args.overrides.append(f'world_model.type="{args.world_model}"')
     cfg = config_from_args(args)
     validate_components(cfg, get_registry())
     cases = cases_from_args(args)

@@ -21,9 +21,13 @@ from rodforesight.core.cli.arguments import (
     positive_int,
 )
 from rodforesight.core.config import write_run_manifest
-from rodforesight.core.evaluation.paired import paired_markdown, paired_report, parse_variant, run_paired
-
-DEFAULT_VARIANTS = ("straight", "expert")
+from rodforesight.core.evaluation.paired import (
+    default_variants,
+    paired_markdown,
+    paired_report,
+    parse_variant,
+    run_paired,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_case_args(p)
     add_executor_args(p)
     p.add_argument("--variant", action="append", default=[], metavar="[LABEL=]POLICY[:k=v,..][+WM[:k=v,..]]",
-                   help="a Stage 2 variant (repeatable; default: straight and expert), e.g. "
+                   help="a Stage 2 variant (repeatable; default: the configured controller, diffusion+gru, then "
+                        "straight and expert), e.g. "
                         "--variant diffusion --variant gru=diffusion+gru --variant noisy-expert:noise=0.3")
     p.add_argument("--limit", type=positive_int, help="only the first N cases")
     p.add_argument("--degrade", type=nonneg_float, nargs=2, default=(0.0, 0.0), metavar=("RADIAL_MM", "TILT_DEG"),
@@ -46,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the variants and print the tables."""
     cfg = config_from_args(args)
-    variants = [parse_variant(s) for s in (args.variant or DEFAULT_VARIANTS)]
+    variants = [parse_variant(s) for s in args.variant] if args.variant else default_variants(cfg)
     cases = cases_from_args(args)
     if args.limit is not None:
         cases = cases[: args.limit]

@@ -18,6 +18,7 @@ from rodforesight.core.files import FileCheckError, read_text_checked
 from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, StepRecord
+from rodforesight.core.rollout.trace import save_trace
 from rodforesight.core.weights import controller_weights
 
 PROVENANCE = "provenance"
@@ -84,14 +85,27 @@ def is_infrastructure_error(result: EpisodeResult) -> bool:
     return bool(result.failure) and result.failure.startswith("error:")
 
 
+def write_view(result: EpisodeResult, trace: dict, out: Path, config: dict) -> Path:
+    """A case's trace (``traces/ID.npz``) and its Rerun recording (``view/ID.rrd``); the recording's path."""
+    from rodforesight.core.evaluation.viewer import write_recording
+
+    save_trace(trace, out / "traces" / f"{result.case_id}.npz")
+    return write_recording(result.to_dict(), trace, out / "view" / f"{result.case_id}.rrd", config)
+
+
 def _physics(config: dict) -> dict:
     """The parts of a config that determine results (where jobs ran and where outputs go do not)."""
     return {k: v for k, v in config.items() if k not in ("executor", "output_dir")}
 
 
 def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command: str,
-             snapshots: bool = False, progress: bool = True) -> tuple[list[EpisodeResult], dict[str, Any]]:
+             snapshots: bool = False, progress: bool = True,
+             view: bool = False) -> tuple[list[EpisodeResult], dict[str, Any]]:
     """Run every case and write per-case JSON and the summary.
+
+    ``view``: also write each case's trace (``traces/ID.npz``) and its Rerun recording (``view/ID.rrd``,
+    :mod:`rodforesight.core.evaluation.viewer`); a case kept from an earlier run without a trace runs again
+    so that it gets one (with the same result).
 
     Resumes: a case whose result file exists is kept when the file's content matches its hash and it was
     made from the same inputs (case content and config); a case whose inputs differ, or whose result is an
@@ -118,12 +132,17 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
         path = per_case / f"{c.id}.json"
         if path.exists():
             res, made_from = load_result_record(path, c.id)
-            if made_from == inputs[c.id] and not is_infrastructure_error(res):
+            traced = not view or (out / "traces" / f"{c.id}.npz").exists()
+            if made_from == inputs[c.id] and not is_infrastructure_error(res) and traced:
                 done[c.id] = res
     write_run_manifest(out, cfg, command, cases=[c.id for c in cases])
     per_case.mkdir(exist_ok=True)
     todo = [c for c in cases if c.id not in done]
-    jobs = [EpisodeJob(c.to_dict(), config, True, snapshots) for c in todo]
+    if view:
+        from rodforesight.core.evaluation.viewer import require_rerun
+
+        require_rerun()  # before anything runs
+    jobs = [EpisodeJob(c.to_dict(), config, True, snapshots, keep_trace=view) for c in todo]
     errors: dict[str, str] = {}
     with make_executor(cfg.executor) as ex:
         for i, res in ex.imap_unordered(episode_job, jobs, desc="cases", progress=progress):
@@ -135,6 +154,9 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
             tmp = per_case / f".{case.id}.json.tmp"
             tmp.write_text(record)
             tmp.replace(per_case / f"{case.id}.json")  # atomic: a killed run never leaves half a file
+            trace = res.snapshots.pop("trace", None)
+            if trace is not None:
+                write_view(res, trace, out, config)
             if res.snapshots:
                 write_snapshots(res, out / "frames", cfg)
             done[case.id] = res

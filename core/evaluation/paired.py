@@ -294,9 +294,34 @@ def parse_variant(spec: str) -> Stage2Variant:
     )
 
 
+#: The configured Stage 2 slots enter a hand-off's key at these fixed values: every variant names its own
+#: Stage 2, so the configured one changes no hand-off (and no stored outcome).
+STAGE1_KEY_SLOTS = {"stage2": {"type": "expert", "options": {}}, "world_model": {"type": "none", "options": {}}}
+
+
+def configured_variant(cfg: RunConfig) -> Stage2Variant:
+    """The configuration's own Stage 2 controller as a variant (policy, world model; the configured selector),
+    named ``POLICY`` or ``POLICY+WORLD_MODEL``."""
+    name = cfg.stage2.type + ("" if cfg.world_model.type == "none" else f"+{cfg.world_model.type}")
+    return Stage2Variant(name, {"type": cfg.stage2.type, "options": dict(cfg.stage2.options)},
+                         {"type": cfg.world_model.type, "options": dict(cfg.world_model.options)})
+
+
+def default_variants(cfg: RunConfig) -> list[Stage2Variant]:
+    """What ``paired`` compares when no variant is named: the configured controller (by default the shipped
+    learned system), the ``straight`` reference and the privileged ``expert``."""
+    out = [configured_variant(cfg)]
+    for spec in ("straight", "expert"):
+        if spec not in [v.name for v in out]:
+            out.append(parse_variant(spec))
+    return out
+
+
 def _inputs_hash(case: InsertionCase, cfg: RunConfig, degrade: tuple[float, float] = (0.0, 0.0)) -> str:
-    """What Stage 1 and the hand-off of a case depend on: the case, the physics config and the degradation."""
+    """What Stage 1 and the hand-off of a case depend on: the case, the physics config (with the Stage 2
+    slots at :data:`STAGE1_KEY_SLOTS`) and the degradation."""
     physics = {k: v for k, v in cfg.to_dict().items() if k not in ("executor", "output_dir")}
+    physics.update(STAGE1_KEY_SLOTS)
     doc = {"case": case.to_dict(), "config": physics}
     if any(degrade):
         doc["degrade"] = list(degrade)

@@ -230,6 +230,7 @@ def decision_record(control: int, index: int, chunks: np.ndarray, predicted: np.
     """One Stage 2 decision for the log: what was proposed, predicted and chosen, and what then happened.
 
     ``predicted_errors``: per candidate the predicted [radial mm, tilt deg] after ``execute`` actions;
+    ``candidate_paths``: per candidate the predicted geometry after each of its first ``execute`` actions;
     ``predicted_path`` / ``actual_path``: the chosen chunk's predicted and true geometry over the actions
     actually executed (``executed`` may be short of ``execute`` when the stage ended inside the chunk).
     """
@@ -239,6 +240,7 @@ def decision_record(control: int, index: int, chunks: np.ndarray, predicted: np.
     if predicted is not None:
         at = predicted[:, min(execute, predicted.shape[1] - 1)]
         rec["predicted_errors"] = np.round(np.stack([radial_error(at), tilt_error(at)], -1), 6).tolist()
+        rec["candidate_paths"] = np.round(predicted[:, 1: execute + 1], 4).tolist()
         rec["predicted_path"] = np.round(predicted[index, 1: executed + 1], 6).tolist()
     if spread is not None:
         rec["member_spread"] = np.round(spread[:, min(execute, spread.shape[1] - 1)], 6).tolist()
