@@ -134,6 +134,10 @@ class RunConfig:
         return json.loads(json.dumps(dataclasses.asdict(self), default=list))
 
 
+#: ``--set`` assignments that put the privileged geometry expert, without a world model, in place of the
+#: configured Stage 2 (what ``collect`` records demonstrations with; ``--stage2 expert`` on the command line)
+EXPERT_STAGE2: tuple[str, ...] = ('stage2.type="expert"', 'world_model.type="none"')
+
 COMPONENT_KINDS = {
     "backend": "backends",
     "segmenter": "perception",

@@ -27,7 +27,7 @@ from rodforesight.core.cli.arguments import (
     out_dir,
     positive_int,
 )
-from rodforesight.core.config import versions, write_run_manifest
+from rodforesight.core.config import EXPERT_STAGE2, versions, write_run_manifest
 from rodforesight.core.data.collect import CollectJob, collect_job, demo_case, val_cells
 from rodforesight.core.data.resume import (
     check_store,
@@ -42,8 +42,6 @@ from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.task import ONE_STAGE_TASK
 
 PAPER_SAMPLES = 6654
-#: the demonstrator of every collection (before the user's --set overrides)
-EXPERT_OVERRIDES = ('stage2.type="expert"', 'world_model.type="none"')
 #: the one-stage spec of a full-task collection (before the user's --set overrides)
 FULL_TASK_OVERRIDES = ('stage2.type="full-task-expert"', *ONE_STAGE_TASK)
 
@@ -137,18 +135,25 @@ def keep_recorded_executor(path: Path, meta: dict[str, Any]) -> None:
         mine["executor"] = stored.get("executor", mine.get("executor"))
 
 
+def demonstrator_overrides(args) -> list[str]:
+    """The ``--set`` list a collection runs with: the demonstrator is named here, whatever the configured
+    Stage 2 (the privileged expert without a world model; the full-task expert and the one-stage spec with
+    ``--full-task``; the noisy expert with ``--noise``), then the user's ``--set`` (which may change the
+    one-stage spec), then the noise."""
+    ours = [*EXPERT_STAGE2, *(FULL_TASK_OVERRIDES if args.full_task else ())]
+    out = [*ours, *(args.overrides or [])]
+    if args.noise is not None:
+        out += ['stage2.type="noisy-expert"', f"stage2.options.noise={args.noise}"]
+    return out
+
+
 def run(args) -> int:
     """Collect until the wanted number of successes; an interrupted run resumes where it stopped, after
     verifying the stored trajectories (see :mod:`rodforesight.core.data.resume`)."""
     if args.noise is not None and args.full_task:
         raise ValueError("--noise and --full-task cannot be combined: DART noise is injected into the Stage 2 "
                          "expert, the full-task set is recorded with the full-task expert")
-    # the demonstrator is named here, whatever the configured Stage 2: the privileged expert, without a
-    # world model (the user's --set may still name another expert)
-    ours = [*EXPERT_OVERRIDES, *(FULL_TASK_OVERRIDES if args.full_task else ())]
-    args.overrides = [*ours, *args.overrides]  # ours first: the user's --set may change the one-stage spec
-    if args.noise is not None:
-        args.overrides += ['stage2.type="noisy-expert"', f"stage2.options.noise={args.noise}"]
+    args.overrides = demonstrator_overrides(args)
     cfg = config_from_args(args)
     opts = collect_options(args)
     out = out_dir(args.out)

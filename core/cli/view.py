@@ -6,6 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
+from rodforesight.core.cli.arguments import nonneg_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the subcommand."""
@@ -15,6 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--case", action="append", help="only this case of a run folder (repeatable)")
     p.add_argument("--out", help="the .rrd to write (one case), or a folder (several; default RUN_DIR/view/)")
     p.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the recording (needs a display)")
+    p.add_argument("--still", metavar="PNG", help="also draw one time point as a picture (one case; matplotlib, "
+                                                  "from the recording's data)")
+    p.add_argument("--at", type=nonneg_int, metavar="T", help="the still's time point (default: the last decision)")
     p.set_defaults(func=run)
 
 
@@ -34,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
 
     require_rerun()
     sources = case_sources(args.target, args.case)
+    if args.still and len(sources) > 1:
+        raise ValueError(f"--still draws one case; {len(sources)} are selected (name one with --case)")
     config = run_config(sources[0].run_dir)
     written = []
     for src in sources:
@@ -48,6 +55,10 @@ def run(args: argparse.Namespace) -> int:
         size = path.stat().st_size / 1e6
         print(f"{src.case_id}: {path} ({len(result['steps']) + 1} time points, {size:.1f} MB, "
               f"{time.perf_counter() - t0:.1f} s)")
+        if args.still:
+            from rodforesight.core.evaluation.viewer_still import write_still
+
+            print(f"still: {write_still(result, trace, args.still, config, args.at)}")
     if args.spawn:
         for path in written:
             if not spawn_viewer(path):

@@ -65,7 +65,8 @@ def test_unknown_plugin_option_exits_2_before_anything_runs(tmp_path, capsys):
     assert not any(tmp_path.iterdir()), "nothing may be written before the config is valid"
     assert main(["run", "--out", str(tmp_path / "r"), "--set", 'stage1.type="expert"']) == 2
     _one_line_error(capsys.readouterr().err, "stage1.type='expert'", "has role stage2", "allowed: servo")
-    assert main(["evaluate", "--out", str(tmp_path / "e"), "--set", "stage2.options.position_gain=true"]) == 2
+    assert main(["evaluate", "--out", str(tmp_path / "e"), "--stage2", "expert", "--set",
+                 "stage2.options.position_gain=true"]) == 2
     _one_line_error(capsys.readouterr().err, "stage2.options.position_gain=True must be a number")
     assert main(["config", "show", "--set", "executor.workers=0"]) == 2
     _one_line_error(capsys.readouterr().err, "executor.workers=0 must be an integer >= 1")
@@ -108,7 +109,8 @@ def test_materials_file_alloy_runs_statics_and_an_evaluate_case(tmp_path, capsys
     assert main(["cases", "validate", str(cases)]) == 2, "without the file the alloy is unknown"
     _one_line_error(capsys.readouterr().err, "'material' = 'ti6al4v' is unknown")
     out = tmp_path / "ev"
-    argv = ["evaluate", "--cases", str(cases), "--materials", str(mats), "--limit", "1", "--out", str(out), "--json"]
+    argv = ["evaluate", "--cases", str(cases), "--materials", str(mats), "--limit", "1", "--stage2", "expert",
+            "--out", str(out), "--json"]
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["per_material"]["ti6al4v"]["cases"] == 1

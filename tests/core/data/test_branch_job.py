@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from rodforesight.core.config import load_config
+from rodforesight.core.config import EXPERT_STAGE2, load_config
 from rodforesight.core.data.branches import BranchJob, branch_job, sample_digest
 from rodforesight.core.data.collect import CollectJob, collect_job, demo_case, val_cells
 from rodforesight.core.learning.checkpoint import save_checkpoint
@@ -18,7 +18,7 @@ def test_replay_is_bit_identical_and_branches_are_rolled_out(tmp_path):
     tiny = DiffusionConfig.from_profile("compact", encoder_channels=(8, 8), feature_dim=16, cond_dim=32,
                                         unet_channels=(16, 32), step_embed_dim=16)
     ckpt = save_checkpoint(tmp_path / "policy.safetensors", DiffusionModel(tiny), {"epoch": 0})
-    cfg = load_config()
+    cfg = load_config(overrides=list(EXPERT_STAGE2))  # demonstrations are the expert's
     held = val_cells(cfg.cases, cfg.seed)
     case = demo_case(2, cfg.cases, cfg.seed).to_dict()
     stored = collect_job(CollectJob(2, case, cfg.to_dict(), held))["samples"]

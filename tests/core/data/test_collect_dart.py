@@ -9,7 +9,7 @@ from rodforesight.core.data.collect import CollectJob, collect_job, demo_case, v
 
 
 def test_noisy_execution_clean_labels_and_off_nominal_counts():
-    cfg = load_config(overrides=['stage2.type="noisy-expert"', "stage2.options.noise=0.3"])
+    cfg = load_config(overrides=['stage2.type="noisy-expert"', "stage2.options.noise=0.3", 'world_model.type="none"'])
     case = demo_case(1, cfg.cases, cfg.seed)
     res = collect_job(CollectJob(1, case.to_dict(), cfg.to_dict(), val_cells(cfg.cases, cfg.seed)))
     assert res["success"], res["failure"]

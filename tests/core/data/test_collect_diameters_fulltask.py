@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rodforesight.core.cli.main import main
-from rodforesight.core.config import load_config
+from rodforesight.core.config import EXPERT_STAGE2, load_config
 from rodforesight.core.data.collect import CollectJob, collect_job, demo_case, diameter_of, val_cells
 from rodforesight.core.data.store import DemoStore
 from rodforesight.core.task import Stage2Spec
@@ -27,9 +27,9 @@ CASES_DIGEST = "db1f0f120c82415abf922f0f046ae722d6924cf5a051572b4c1869eae6fc6f63
 # CPU, so their last bits differ between machines (the byte digests of commit 56d2423 hold on some machines
 # only). The reference is therefore a fingerprint (``fingerprint``): shapes, integer columns exactly,
 # float columns by their sum and absolute sum to a relative 1e-6, frames by their label counts to 1e-4.
-REFERENCE = {  # index: (overrides, case digest)
-    0: ([], "81badf207c1335ac327f187e7a34e658b46131d4432669cbc01a995c50326757"),
-    1: (NOISE, "625ac8a9979cf6ed7faf0a41de97ae032c0e22cc39a3da9b653547e1a1735ff9"),
+REFERENCE = {  # index: (overrides, case digest); collect names the expert, so these do too
+    0: (list(EXPERT_STAGE2), "81badf207c1335ac327f187e7a34e658b46131d4432669cbc01a995c50326757"),
+    1: ([*EXPERT_STAGE2, *NOISE], "625ac8a9979cf6ed7faf0a41de97ae032c0e22cc39a3da9b653547e1a1735ff9"),
 }
 FINGERPRINTS = json.loads((Path(__file__).parent / "default_demonstrations.json").read_text())
 

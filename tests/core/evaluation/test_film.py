@@ -1,12 +1,9 @@
-"""The per-case Stage 2 GIF and the main job's learned defaults."""
+"""The per-case Stage 2 GIF."""
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from rodforesight.core.cli.run import learned_defaults
 from rodforesight.core.evaluation.report import write_film
 from rodforesight.core.rollout.runner import EpisodeResult
 
@@ -24,13 +21,3 @@ def test_one_gif_frame_per_decision(tmp_path):
     im = Image.open(out)
     assert im.n_frames == 3
     assert write_film(EpisodeResult("d", "aisi304"), tmp_path / "d.gif", np.zeros((3, 3))) is None
-
-
-def test_run_defaults_to_the_learned_system_unless_told_otherwise():
-    def ns(**kw):
-        return argparse.Namespace(**{"stage2": None, "world_model": None, "overrides": [], "config": None, **kw})
-
-    assert learned_defaults(ns()) == ['stage2.type="diffusion"', 'world_model.type="gru"']
-    assert learned_defaults(ns(stage2="expert")) == ['stage2.type="expert"', 'world_model.type="none"']
-    assert learned_defaults(ns(overrides=['stage2.type="expert"'])) == []
-    assert learned_defaults(ns(world_model="static")) == ['stage2.type="diffusion"', 'world_model.type="static"']

@@ -10,18 +10,19 @@ import pytest
 from rodforesight.core.cases import load_cases
 from rodforesight.core.cli.arguments import cases_dir
 from rodforesight.core.cli.main import main
-from rodforesight.core.config import load_config
+from rodforesight.core.config import EXPERT_STAGE2, load_config
 from rodforesight.core.data.collect import demo_case, samples_from_log, val_cells
 from rodforesight.core.data.store import DemoStore
 from rodforesight.core.evaluation.campaign import evaluate
 from rodforesight.core.evaluation.jobs import run_case
 
 CASE = load_cases(cases_dir() / "in_distribution.json")[3]
+EXPERT = list(EXPERT_STAGE2)  # these episodes run the privileged expert (fast), named explicitly
 
 
 @pytest.fixture(scope="module")
 def result():
-    return run_case(CASE, load_config())
+    return run_case(CASE, load_config(overrides=EXPERT))
 
 
 def test_two_stage_episode_with_expert_succeeds(result):
@@ -42,7 +43,7 @@ def test_two_stage_episode_with_expert_succeeds(result):
 
 
 def test_same_result_on_serial_and_process_executors_and_resume(tmp_path, result):
-    cfg = load_config(overrides=['executor.type="process"', "executor.workers=1"])
+    cfg = load_config(overrides=[*EXPERT, 'executor.type="process"', "executor.workers=1"])
     results, summary = evaluate([CASE], cfg, tmp_path, "test", progress=False)
     assert results[0].final_g == result.final_g and results[0].steps == result.steps
     assert summary["overall_rate"] == 1.0
@@ -52,7 +53,7 @@ def test_same_result_on_serial_and_process_executors_and_resume(tmp_path, result
     assert again[0].final_g == result.final_g
     assert (tmp_path / "errors.png").stat().st_size > 1000 and (tmp_path / "config.json").exists()
     with pytest.raises(ValueError, match="different configuration"):
-        evaluate([CASE], load_config(overrides=["seed=1"]), tmp_path, "test", progress=False)
+        evaluate([CASE], load_config(overrides=[*EXPERT, "seed=1"]), tmp_path, "test", progress=False)
 
 
 def test_collect_resumes_without_loss_or_duplicates(tmp_path, capsys):
