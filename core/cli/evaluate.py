@@ -31,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=positive_int, help="only the first N cases")
     p.add_argument("--out", required=True, help="report folder (re-running resumes: finished cases are kept)")
     p.add_argument("--frames", action="store_true", help="also write PNGs of both views at hand-off and end")
+    p.add_argument("--view", action="store_true", help="also write a Rerun recording per case (view/ID.rrd, "
+                                                       "traces/ID.npz; needs rodforesight[viz])")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -44,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         cases = cases[: args.limit]
     out = out_dir(args.out)
     results, summary = evaluate(cases, cfg, out, "evaluate " + " ".join(sys.argv[2:]), snapshots=args.frames,
-                                progress=not args.json)
+                                progress=not args.json, view=args.view)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:

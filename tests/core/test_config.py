@@ -103,7 +103,7 @@ def test_numeric_fields_are_range_checked(override, message):
         ("backend.options.substeps=0", "backend.options: cosserat.substeps=0 must be an integer >= 1"),
         ("segmenter.options.swap_prob=2.0", "segmenter.options: segmenter.swap_prob=2.0 must be a probability"),
         ("stage1.options.gain=1", "unknown field 'stage1.options.gain'; allowed: none (it takes no options)"),
-        ("stage2.options.tilt_gain=0.0", "stage2.options: expert.tilt_gain=0.0 must lie in (0, 1]"),
+        ("stage2.options.tilt_gain=0.0", "unknown field 'stage2.options.tilt_gain'; allowed: checkpoint, "),
         ('stage1.type="expert"', "stage1.type='expert': policy 'expert' (rodforesight) has role stage2, but the "
                                  "stage1 slot needs a stage1 plugin; allowed: servo"),
         ('stage2.type="servo"', "stage2.type='servo': policy 'servo' (rodforesight) has role stage1"),
@@ -113,8 +113,14 @@ def test_numeric_fields_are_range_checked(override, message):
     ],
 )
 def test_plugin_options_and_roles_are_validated_at_load(override, message):
-    cfg = load_config(overrides=[override])
+    cfg = load_config(overrides=[override])  # the default Stage 2: the diffusion policy
     with pytest.raises(ConfigError, match=re.escape(message)):
+        validate_components(cfg, get_registry())
+
+
+def test_an_option_out_of_its_range_names_plugin_field_and_range():
+    cfg = load_config(overrides=['stage2.type="expert"', "stage2.options.tilt_gain=0.0"])
+    with pytest.raises(ConfigError, match=re.escape("stage2.options: expert.tilt_gain=0.0 must lie in (0, 1]")):
         validate_components(cfg, get_registry())
 
 

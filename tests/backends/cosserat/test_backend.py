@@ -135,7 +135,7 @@ def test_plastic_strain_is_committed_and_survives_unloading():
     """Bend a steel rod past yield against the bore, take the load off: it stays bent.
 
     With the hemispherical end: pulling the bent flat-ended rod out at 1 mm per control, its rim catches
-    the entry edge as the tip springs sideways and Newton does not converge (open, see the README)."""
+    the entry edge as the tip springs sideways and Newton does not converge (open, see docs/physics.md)."""
     from dataclasses import replace
 
     from rodforesight.core.task import RodEndSpec, TaskSpec
