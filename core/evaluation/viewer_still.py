@@ -40,11 +40,12 @@ def write_still(result: dict, trace: dict[str, np.ndarray], path: str | Path, co
     hole = task.get("hole", {})
     length = float(task.get("rod", {}).get("length_mm", 100.0))
     g = np.vstack([trace["g"][:1], np.array([s["true_g"] for s in steps]).reshape(-1, 5)]).astype(float)
-    fig = plt.figure(figsize=(15, 8.5))
-    grid = fig.add_gridspec(2, 4, height_ratios=[1.35, 1.0])
+    fig = plt.figure(figsize=(17, 8.5))
+    grid = fig.add_gridspec(2, 5, height_ratios=[1.5, 1.0])
     ax = fig.add_subplot(grid[0, :2], projection="3d")
     _scene(ax, trace, t, hole, length, result, g)
     _views(fig, grid, trace, t)
+    _decision(fig.add_subplot(grid[0, 4]), result, g, t, float(hole.get("clearance_mm", 0.5)))
     _series(fig, grid, g, trace, steps, t)
     stage = 1 if t == 0 or not steps else steps[t - 1]["stage"]
     outcome = "success" if result.get("success") else f"failure: {result.get('failure')}"
@@ -92,10 +93,13 @@ def _scene(ax, trace, t, hole, length, result, g) -> None:
         if d.get("actual_path"):
             p = np.vstack([start, tip_xyz(np.asarray(d["actual_path"]))])
             ax.plot(*p.T, color="blue", lw=1.5, label="what happened")
-    pts = np.vstack([c, corners])
-    mid, span = pts.mean(0), (pts.max(0) - pts.min(0)).max() / 2
-    for setter, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
-        setter(m - span, m + span)
+    lo = np.minimum(c.min(0), [-w, 0.0, -w]) - 3.0
+    hi = np.maximum(c.max(0), [w, D, w]) + 3.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(hi - lo)
+    ax.locator_params(nbins=5)
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm, into the hole)")
     ax.set_zlabel("z (mm)")
@@ -104,10 +108,42 @@ def _scene(ax, trace, t, hole, length, result, g) -> None:
     ax.set_title("3-D scene, hole frame")
 
 
+def _decision(ax, result, g, t, clearance_mm) -> None:
+    """The latest decision up to ``t``: tip x–z of every candidate's predicted path, the chosen one and what
+    followed, around the hole axis (the circle: the radial clearance)."""
+    from matplotlib.patches import Circle
+
+    times = decision_times(result)
+    past = [i for i, d in enumerate(times) if d <= t]
+    ax.add_patch(Circle((0, 0), clearance_mm, fill=False, color="k", ls=":"))
+    n1 = sum(1 for s in result.get("steps") or [] if s.get("stage") == 1)
+    ax.plot(g[n1: t + 1, 0], g[n1: t + 1, 1], color="0.75", lw=0.8, label="tip so far (Stage 2)")
+    if past:
+        d = result["decisions"][past[-1]]
+        start = g[times[past[-1]], :2]
+        for k, cand in enumerate(d.get("candidate_paths") or []):
+            p = np.vstack([start, np.asarray(cand)[:, :2]])
+            chosen = k == d.get("chosen")
+            ax.plot(p[:, 0], p[:, 1], "-o" if chosen else "-", color="red" if chosen else "0.5", ms=2,
+                    lw=1.4 if chosen else 0.7, label="chosen (predicted)" if chosen else None)
+        if d.get("actual_path"):
+            p = np.vstack([start, np.asarray(d["actual_path"])[:, :2]])
+            ax.plot(p[:, 0], p[:, 1], "-o", color="blue", ms=2, lw=1.4, label="what happened")
+        k = len(d.get("chunk_first_actions") or d.get("candidate_paths") or [])
+        ax.set_title(f"decision {past[-1] + 1}: chunk {d.get('chosen')} of {k}, tip x–z", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    span = max(1.0, 1.3 * float(np.abs(g[max(0, t - 20): t + 1, :2]).max()))
+    ax.set_xlim(-span, span)
+    ax.set_ylim(-span, span)
+    ax.set_aspect("equal")
+    ax.set_xlabel("tip x (mm)")
+    ax.set_ylabel("tip z (mm)")
+
+
 def _views(fig, grid, trace, t) -> None:
     idx = trace["image_index"][: t + 1]
     shown = np.flatnonzero(idx >= 0)
-    axes = [fig.add_subplot(grid[0, 2]), fig.add_subplot(grid[0, 3])]
+    axes = [fig.add_subplot(grid[0, 2]), fig.add_subplot(grid[0, 3]), fig.add_subplot(grid[1, 4])]
     if not len(shown):
         for ax in axes:
             ax.axis("off")
@@ -118,6 +154,8 @@ def _views(fig, grid, trace, t) -> None:
     depth = trace["depth"][k, 1].astype(float) * DEPTH_UNIT_MM
     axes[1].imshow(np.where(depth > 0, depth, np.nan), cmap="viridis", interpolation="nearest")
     axes[1].set_title("wrist camera: depth (mm)", fontsize=9)
+    axes[2].imshow(LABEL_COLOURS[trace["labels"][k, 1]], interpolation="nearest")
+    axes[2].set_title("wrist camera: labels", fontsize=9)
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
