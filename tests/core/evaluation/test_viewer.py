@@ -59,11 +59,12 @@ def test_run_with_view_writes_a_recording_of_every_entity_on_the_control_timelin
 
 
 def test_view_command_writes_a_recording_from_a_case_file(run_dir, tmp_path, capsys):
-    out = tmp_path / "one.rrd"
-    assert main(["view", str(run_dir / "cases" / "near.json"), "--out", str(out)]) == 0
+    out, still = tmp_path / "one.rrd", tmp_path / "still.png"
+    assert main(["view", str(run_dir / "cases" / "near.json"), "--out", str(out), "--still", str(still)]) == 0
     printed = capsys.readouterr().out
     assert "near:" in printed and "re-simulating" not in printed and "open with: rerun" in printed
     assert recording_entities(out) == recording_entities(run_dir / "view" / "near.rrd")
+    assert still.stat().st_size > 20_000  # the matplotlib still of the last decision
     assert main(["view", str(tmp_path)]) == 2
     assert "not a run folder" in capsys.readouterr().err
 
