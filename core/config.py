@@ -101,8 +101,8 @@ class RunConfig:
     segmenter: Component = field(default_factory=lambda: Component("noisy"))
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     stage1: Component = field(default_factory=lambda: Component("servo"))
-    stage2: Component = field(default_factory=lambda: Component("expert"))
-    world_model: Component = field(default_factory=lambda: Component("none"))
+    stage2: Component = field(default_factory=lambda: Component("diffusion"))  # the shipped learned system
+    world_model: Component = field(default_factory=lambda: Component("gru"))
     selector: Component = field(default_factory=lambda: Component("paper"))  # Stage 2 chunk selection
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     output_dir: str = "runs"
@@ -133,6 +133,10 @@ class RunConfig:
         """Plain-data view (tuples become lists)."""
         return json.loads(json.dumps(dataclasses.asdict(self), default=list))
 
+
+#: ``--set`` assignments that put the privileged geometry expert, without a world model, in place of the
+#: configured Stage 2 (what ``collect`` records demonstrations with; ``--stage2 expert`` on the command line)
+EXPERT_STAGE2: tuple[str, ...] = ('stage2.type="expert"', 'world_model.type="none"')
 
 COMPONENT_KINDS = {
     "backend": "backends",
