@@ -20,8 +20,8 @@ from rodforesight.core.task import Stage2Spec
 
 NOISE = ['stage2.type="noisy-expert"', "stage2.options.noise=0.15"]  # how runs/demos was collected
 
-# Cases are pure data: their digests are exact on every machine (computed with the code before
-# --diameters / --full-task existed, commit 56d2423).
+# Regenerate the fingerprints with regenerate_default_demonstrations.py beside this file, only when the
+# default world changes on purpose. Cases are pure data: their digests are exact on every machine.
 CASES_DIGEST = "db1f0f120c82415abf922f0f046ae722d6924cf5a051572b4c1869eae6fc6f63"  # demo_case(0, 7, ..., 595)
 # The simulated samples are deterministic on one machine, but the native kernels are compiled for the host
 # CPU, so their last bits differ between machines (the byte digests of commit 56d2423 hold on some machines
