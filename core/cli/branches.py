@@ -18,7 +18,9 @@ from rodforesight.core.config import RunConfig, apply_override, build, versions,
 from rodforesight.core.data.branches import BranchJob, branch_job, sample_digest
 from rodforesight.core.data.collect import demo_case
 from rodforesight.core.data.store import DemoStore
+from rodforesight.core.evaluation.summary import errors_exit_code, errors_line
 from rodforesight.core.registry import get_registry
+from rodforesight.core.rollout.components import check_components
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.weights import component_weights
 
@@ -61,6 +63,7 @@ def run(args) -> int:
     cfg = build(RunConfig, data)
     out = out_dir(args.out)
     policy = {"type": args.policy_type, "options": {"checkpoint": str(args.policy), "threads": 1}}
+    check_components(cfg, None, [("policies", policy, "stage2")])  # the replay's parts and the frozen policy
     write_run_manifest(out, cfg, "branches " + " ".join(sys.argv[2:]), demos=demos.content_hash(), policy=policy)
     s2 = cfg.task.stage2
     store_meta = {"kind": "matched branches", "demos": demos.content_hash(), "policy": policy,
@@ -82,12 +85,14 @@ def run(args) -> int:
                                         sample_digest(t["frames"], t["actions"]), args.seed)))
     t0 = time.perf_counter()
     failures = []
+    errored = 0
     run_steps = 0
     try:
         with make_executor(cfg.executor) as ex, (out / "attempts.jsonl").open("a") as log:
             for i, res in ex.imap_unordered(branch_job, [j for _, j in jobs], desc="branches"):
                 key = jobs[i][0]
                 if is_failure(res):
+                    errored += 1
                     res = {"index": jobs[i][1].index, "success": False, "failure": f"error: {res.describe()}"}
                 samples = res.pop("samples", None)
                 if samples is not None:
@@ -112,4 +117,7 @@ def run(args) -> int:
         store.close()
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps({k: v for k, v in summary.items() if k != "counts"}, indent=1))
-    return 0 if not failures else 1
+    line = errors_line(errored, len(jobs), "demonstrations of this run", "their messages: attempts.jsonl")
+    if line:
+        print(line)
+    return 0 if not failures and not errors_exit_code(errored, len(jobs)) else 1

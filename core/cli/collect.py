@@ -38,6 +38,8 @@ from rodforesight.core.data.resume import (
     trajectory_key,
 )
 from rodforesight.core.data.store import DemoStore, DemoStoreError, drop_trajectories
+from rodforesight.core.evaluation.summary import errors_exit_code, errors_line
+from rodforesight.core.rollout.components import check_components
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.task import ONE_STAGE_TASK
 
@@ -158,6 +160,7 @@ def run(args) -> int:
     opts = collect_options(args)
     out = out_dir(args.out)
     check_options(out / "demos.zarr", opts)
+    check_components(cfg, args.diameters[0] if args.diameters else None)
     summary_path = out / "summary.json"
     if summary_path.exists():
         summary_path.unlink()  # outdated from here on; rewritten when this run completes
@@ -189,7 +192,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     try:
         attempted = load_attempts(attempts_path, store)
-        _collect(store, cfg, wanted, limit, held, attempted, attempts_path, args.diameters)
+        tried, errored = _collect(store, cfg, wanted, limit, held, attempted, attempts_path, args.diameters)
         summary = {
             "trajectories": store.n_trajectories, "wanted": wanted, "attempts": len(attempted),
             "failed_attempts": sum(not r["success"] for r in attempted.values()),
@@ -207,7 +210,10 @@ def run(args) -> int:
         store.close()
     summary_path.write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps(summary, indent=1))
-    return 0 if summary["trajectories"] >= wanted else 1
+    line = errors_line(errored, tried, "attempts of this run", "their messages: attempts.jsonl")
+    if line:
+        print(line)
+    return 0 if summary["trajectories"] >= wanted and not errors_exit_code(errored, tried) else 1
 
 
 def one_stage(cfg) -> dict[str, Any]:
@@ -240,9 +246,10 @@ def _inputs(index: int, cfg, diameters=None) -> str:
 
 
 def _collect(store, cfg, wanted: int, limit: int, held, attempted: dict, attempts_path: Path,
-             diameters=None) -> None:
+             diameters=None) -> tuple[int, int]:
     """Submit attempts in index order (the smallest not yet attempted) until enough trajectories are
-    committed or the limit is reached."""
+    committed or the limit is reached; ``(attempts made, attempts that ended in an error)``."""
+    tried = errored = 0
     with make_executor(cfg.executor) as ex, attempts_path.open("a") as log:
         while store.n_trajectories < wanted:
             todo = next_indices(attempted, wanted - store.n_trajectories, limit)
@@ -251,7 +258,9 @@ def _collect(store, cfg, wanted: int, limit: int, held, attempted: dict, attempt
             jobs = [CollectJob(i, demo_case(i, cfg.cases, cfg.seed, diameters).to_dict(), cfg.to_dict(), held)
                     for i in todo]
             for k, res in ex.imap_unordered(collect_job, jobs, desc=f"collect ({store.n_trajectories}/{wanted})"):
+                tried += 1
                 if is_failure(res):
+                    errored += 1
                     res = {"index": todo[k], "success": False, "failure": f"error: {res.describe()}"}
                 samples = res.pop("samples", None)
                 if samples is not None:
@@ -260,3 +269,4 @@ def _collect(store, cfg, wanted: int, limit: int, held, attempted: dict, attempt
                 log.write(json.dumps(res) + "\n")
                 log.flush()
                 attempted[res["index"]] = res
+    return tried, errored

@@ -18,6 +18,7 @@ from rodforesight.core.cli.arguments import (
 )
 from rodforesight.core.config import validate_components
 from rodforesight.core.evaluation.campaign import evaluate
+from rodforesight.core.evaluation.summary import errors_exit_code, errors_line
 from rodforesight.core.registry import get_registry
 
 
@@ -52,4 +53,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         print((out / "results.md").read_text())
         print(f"report: {out}")
-    return 0
+    errored = len(summary["errors"])
+    line = errors_line(errored, len(results), "cases", "their messages: summary.json 'errors'")
+    if line:  # on stderr under --json, so that stdout stays one JSON document
+        print(line, file=sys.stderr if args.json else sys.stdout)
+    return errors_exit_code(errored, len(results))

@@ -23,6 +23,7 @@ from rodforesight.core.cli.arguments import (
 )
 from rodforesight.core.config import validate_components
 from rodforesight.core.evaluation.campaign import evaluate
+from rodforesight.core.evaluation.summary import errors_exit_code, errors_line
 from rodforesight.core.registry import get_registry
 
 DEFAULT_CASES = ("id-000", "id-001", "id-002", "id-003", "id-004", "id-005")
@@ -61,4 +62,8 @@ def run(args: argparse.Namespace) -> int:
           "summary.json)")
     if args.view:
         print(f"recordings: {out / 'view'}/*.rrd (open one with: rerun {out / 'view' / (ids[0] + '.rrd')})")
-    return 0
+    errored = len(summary["errors"])
+    line = errors_line(errored, len(results), "cases", "their messages: summary.json 'errors'")
+    if line:
+        print(line)
+    return errors_exit_code(errored, len(results))

@@ -73,7 +73,10 @@ def run(args: argparse.Namespace) -> int:
     if args.runs < 1:
         raise ValueError(f"--runs={args.runs} must be >= 1")
     if args.runs == 1:
-        summary = _train_one(cls.build_trainable(args.profile, **overrides), args.data, args.out, args)
+        model = cls.build_trainable(args.profile, **overrides)
+        if args.resume:
+            _check_resume(args.out, model)
+        summary = _train_one(model, args.data, args.out, args)
         print(json.dumps(summary, indent=1))
         return 0
     def build(**kw):
@@ -84,28 +87,45 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_one(model, data: str, out, args: argparse.Namespace) -> dict:
-    """One resumable training run of ``model`` on ``data`` into ``out`` with the command's settings."""
+def _check_resume(out, model) -> None:
+    """Refuse, before any training, a resume state in ``out`` that ``model`` cannot continue from."""
+    from rodforesight.core.learning.trainer import check_resume  # torch: only when training
+
+    check_resume(out, model)
+
+
+def _train_one(model, data: str, out, args: argparse.Namespace, resume: bool | None = None) -> dict:
+    """One resumable training run of ``model`` on ``data`` into ``out`` with the command's settings
+    (``resume``: continue it; default ``--resume``)."""
     from rodforesight.core.learning.trainer import train_on_store  # torch: only when training
 
-    return train_on_store(model, data, out, epochs=args.epochs, resume=args.resume, device=args.device,
-                          limit_samples=args.limit_samples, threads=args.threads, progress=not args.no_progress)
+    return train_on_store(model, data, out, epochs=args.epochs, resume=args.resume if resume is None else resume,
+                          device=args.device, limit_samples=args.limit_samples, threads=args.threads,
+                          progress=not args.no_progress)
 
 
 def _train_runs(build, probe, data: str, args: argparse.Namespace, runs: int, prefix: str) -> dict:
     """Train ``runs`` independent runs (seeds ``seed``, ``seed + 1``, ...: initialisation and data order) in
     ``OUT/<prefix>-N/``, each resumable, and copy the lowest validation loss to ``OUT/best.*``; ``probe`` is
-    the first run's model, ``build(seed=...)`` makes the others."""
+    the first run's model, ``build(seed=...)`` makes the others. Under ``--resume`` every run's resume state
+    is checked before any run trains; a run that has none yet (the interruption came before it) starts
+    from the beginning, and a folder in which no run has one is refused."""
     import shutil
     from pathlib import Path
 
     out = Path(args.out)
+    seeds = [int(probe.config.seed) + r for r in range(runs)]
+    models = [probe] + [build(seed=seed) for seed in seeds[1:]]
+    folders = [out / f"{prefix}-{r}" for r in range(runs)]
+    started = [(f / "resume.json").exists() for f in folders]
+    if args.resume:
+        for folder, model, has in zip(folders, models, started, strict=True):
+            if has or not any(started):
+                _check_resume(folder, model)
     results = []
-    for r in range(runs):
-        seed = int(probe.config.seed) + r
-        model = probe if r == 0 else build(seed=seed)
-        summary = _train_one(model, data, out / f"{prefix}-{r}", args)
-        results.append({prefix: r, "seed": seed, **summary})
+    for r, (folder, model, has) in enumerate(zip(folders, models, started, strict=True)):
+        summary = _train_one(model, data, folder, args, resume=args.resume and has)
+        results.append({prefix: r, "seed": seeds[r], **summary})
     best = min(results, key=lambda s: (s.get("best") or {}).get("score", float("inf")))
     for suffix in (".safetensors", ".json"):
         shutil.copyfile(out / f"{prefix}-{best[prefix]}" / f"best{suffix}", out / f"best{suffix}")

@@ -21,6 +21,7 @@ from rodforesight.core.config import Component, build
 from rodforesight.core.data.collect import CollectJob, record_demo
 from rodforesight.core.policy import Frame, public_context
 from rodforesight.core.registry import get_registry
+from rodforesight.core.rollout.components import create
 
 
 @dataclass
@@ -95,8 +96,7 @@ def _policy(component: dict) -> Any:
     key = json.dumps(component, sort_keys=True)
     if key not in _POLICIES:
         _POLICIES.clear()
-        _POLICIES[key] = get_registry().create_from("policies", build(Component, component, "policy"),
-                                                    slot="stage2")
+        _POLICIES[key] = create("policies", build(Component, component, "policy"), "stage2", get_registry())
     return _POLICIES[key]
 
 

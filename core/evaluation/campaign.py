@@ -16,6 +16,7 @@ from rodforesight.core.evaluation.report import plot_errors, table, write_snapsh
 from rodforesight.core.evaluation.summary import summarise
 from rodforesight.core.files import FileCheckError, read_text_checked
 from rodforesight.core.registry import get_registry
+from rodforesight.core.rollout.components import check_components
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, StepRecord
 from rodforesight.core.rollout.trace import save_trace
@@ -111,7 +112,9 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
     made from the same inputs (case content and config); a case whose inputs differ, or whose result is an
     infrastructure error (``failure`` starting with ``error:``, e.g. a worker that died), is re-run; a file
     whose content does not match (edited, forged, unknown keys, another case) stops the run with
-    :class:`ResultFileError` naming it, before anything runs.
+    :class:`ResultFileError` naming it, before anything runs. Every component the configuration names is
+    built once here before the first case is dispatched (:func:`check_components`): one that cannot be
+    built stops the run with a ``ComponentError`` and no case starts.
     """
     if not cases:
         raise ValueError("no cases to evaluate (the case set is empty)")
@@ -135,13 +138,15 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
             traced = not view or (out / "traces" / f"{c.id}.npz").exists()
             if made_from == inputs[c.id] and not is_infrastructure_error(res) and traced:
                 done[c.id] = res
-    write_run_manifest(out, cfg, command, cases=[c.id for c in cases])
-    per_case.mkdir(exist_ok=True)
-    todo = [c for c in cases if c.id not in done]
     if view:
         from rodforesight.core.evaluation.viewer import require_rerun
 
         require_rerun()  # before anything runs
+    todo = [c for c in cases if c.id not in done]
+    if todo:
+        check_components(cfg, todo[0].diameter_mm)
+    write_run_manifest(out, cfg, command, cases=[c.id for c in cases])
+    per_case.mkdir(exist_ok=True)
     jobs = [EpisodeJob(c.to_dict(), config, True, snapshots, keep_trace=view) for c in todo]
     errors: dict[str, str] = {}
     with make_executor(cfg.executor) as ex:

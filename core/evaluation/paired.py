@@ -28,7 +28,7 @@ from rodforesight.core.evaluation.statistics import mcnemar
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.policy import context_for, is_full_task
 from rodforesight.core.registry import get_registry
-from rodforesight.core.rollout.components import components
+from rodforesight.core.rollout.components import ComponentRef, check_components, components, create
 from rodforesight.core.rollout.executors import is_failure, make_executor
 from rodforesight.core.rollout.runner import EpisodeResult, run_full_task, run_stage1, run_stage2_from_handoff
 from rodforesight.core.task import ONE_STAGE_TASK
@@ -160,7 +160,27 @@ def _build(kind: str, comp: dict, registry: Any, slot: str) -> Any:
     c = build(Component, comp, slot)
     if c.type == "none":
         return None
-    return registry.create_from(kind, c, slot=slot)
+    return create(kind, c, slot, registry)
+
+
+def variant_components(variants: Sequence[Stage2Variant]) -> list[ComponentRef]:
+    """The components a paired job builds for ``variants``: each one's policy, world model and selector."""
+    out: list[ComponentRef] = []
+    for v in variants:
+        out.append(("policies", v.stage2, "stage2"))
+        out.append(("world_models", v.world_model, "world_model"))
+        if v.selector is not None:
+            out.append(("selectors", v.selector, "selector"))
+    return out
+
+
+def check_paired(cfg: RunConfig, variants: Sequence[Stage2Variant], diameter_mm: float | None = None) -> None:
+    """Build, once and here, everything the jobs of a paired run build (:func:`check_components`): the
+    configuration's parts, the one-stage task's parts when a variant is one-stage, every variant's own
+    components. A part that cannot be built stops the run before any case starts."""
+    check_components(cfg, diameter_mm, variant_components(variants))
+    if any(is_one_stage(v) for v in variants):
+        check_components(one_stage_config(cfg), diameter_mm)
 
 
 def paired_job(job: PairedJob) -> dict[str, Any]:
@@ -368,7 +388,8 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
     keeps the outcomes of the variants it already holds (each checked by its own inputs hash), and only
     the missing variants run, from the same (deterministic, re-run and compared) hand-off; a file made
     from other inputs is run again. ``degrade`` = (radial mm, tilt °) moves every hand-off there first
-    (:func:`degrade_handoff`), the same for every variant.
+    (:func:`degrade_handoff`), the same for every variant. Before the first case is dispatched, every part the
+    jobs build is built once here (:func:`check_paired`), so a weight file that cannot load starts no case.
     """
     if not cases:
         raise ValueError("a paired run needs at least one case")
@@ -391,6 +412,8 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
     jobs = [PairedJob(c.to_dict(), cfg.to_dict(), missing, tuple(degrade),
                       stage1=old is None or any(v.name not in direct for v in missing))
             for c, old, missing in todo]
+    if todo:
+        check_paired(cfg, [v for v in variants if any(v in m for _, _, m in todo)], todo[0][0].diameter_mm)
     with make_executor(cfg.executor) as ex:
         for i, res in ex.imap_unordered(paired_job, jobs, desc=desc, progress=progress):
             case, old, missing = todo[i]

@@ -30,8 +30,10 @@ from rodforesight.core.evaluation.paired import (
     paired_markdown,
     paired_report,
     run_paired,
+    variant_components,
 )
 from rodforesight.core.registry import get_registry
+from rodforesight.core.rollout.components import check_components
 
 # The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
 # and the disagreement selector, with the GRU and the margin selector (leave the first proposal only for
@@ -210,6 +212,26 @@ def _row_config(base: dict[str, Any], row: Row) -> RunConfig:
     return build(RunConfig, data)
 
 
+def _wanted(row: Row, only_variants: Sequence[str]) -> list[str]:
+    """The controllers of ``row`` this invocation asks for (all, or those of ``--variant``)."""
+    return [v for v in row.variants if not only_variants or v in only_variants]
+
+
+def check_rows(rows: Sequence[Row], base: dict[str, Any], available: dict[str, dict[str, Stage2Variant | str]],
+               only_variants: Sequence[str] = ()) -> None:
+    """Build every controller of ``rows`` once, here, with the first row's configuration, before any row
+    runs (:func:`check_components`): a weight file of any row's controller that cannot load stops the
+    reproduction before its first case, not when its row comes up hours later."""
+    if not rows:
+        return
+    extra = []
+    for row in rows:
+        variants = available[row.weight_set]
+        extra += variant_components([variants[v] for v in _wanted(row, only_variants)
+                                     if isinstance(variants[v], Stage2Variant)])
+    check_components(_row_config(base, rows[0]), None, extra)
+
+
 def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant | str], out: Path, *,
             cases_dir: Path, limit: int | None = None, only_variants: Sequence[str] = (),
             progress: bool = True) -> dict[str, Any]:
@@ -218,7 +240,7 @@ def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant |
     cases: list[InsertionCase] = load_cases(cases_dir / row.cases)
     n = min(x for x in (row.limit, limit, len(cases)) if x is not None)
     cases = cases[:n]
-    wanted = [v for v in row.variants if not only_variants or v in only_variants]
+    wanted = _wanted(row, only_variants)
     variants = [available[v] for v in wanted if isinstance(available[v], Stage2Variant)]
     skipped = {v: available[v] for v in wanted if not isinstance(available[v], Stage2Variant)}
     folder = out / row.name
@@ -273,7 +295,8 @@ def per_material(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict
 def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weights: dict[str, str] | None = None,
               only: Sequence[str] = (), limit: int | None = None, only_variants: Sequence[str] = (),
               cases_dir: Path, progress: bool = True, log=print) -> dict[str, Any]:
-    """Run the rows (all, or ``only``) and write ``out/report.md`` / ``report.json`` and a plot."""
+    """Run the rows (all, or ``only``) and write ``out/report.md`` / ``report.json`` and a plot; every row's
+    controllers are built once first (:func:`check_rows`), so a weight file that cannot load runs no row."""
     weights = dict(weights or {})
     check_weights(profile, weights)
     unknown = [r for r in only if r not in row_names()]
@@ -291,10 +314,10 @@ def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weig
             reports = json.loads(previous.read_text()).get("rows", {})
         except ValueError:
             reports = {}
+    selected = [row for row in ROWS if not only or row.name in only]
+    check_rows(selected, base, available, only_variants)
     t0 = time.perf_counter()
-    for row in ROWS:
-        if only and row.name not in only:
-            continue
+    for row in selected:
         log(f"row {row.name}: {row.title}")
         reports[row.name] = run_row(row, base, available[row.weight_set], out, cases_dir=cases_dir, limit=limit,
                                     only_variants=only_variants, progress=progress)

@@ -36,3 +36,21 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
             for m in sorted({r.material for r in results})
         },
     }
+
+
+def errors_line(errored: int, total: int, what: str = "cases", detail: str = "") -> str:
+    """A run's closing line about its jobs that ended in an error (raised, or their worker died: not a task
+    failure), or ``""`` when none did; ``detail`` says where the messages are kept."""
+    if not errored:
+        return ""
+    where = f" ({detail})" if detail else ""
+    if errored >= total:
+        return f"error: all {total} {what} ended in an error, not a task failure{where}; nothing was completed"
+    return (f"warning: {errored} of {total} {what} ended in an error, not a task failure{where}; "
+            f"re-running retries them")
+
+
+def errors_exit_code(errored: int, total: int) -> int:
+    """The exit status of a run whose every job ended in an error (1), else 0: a script that checks the
+    status never mistakes a run that tried nothing for one that tried and failed."""
+    return 1 if total and errored >= total else 0

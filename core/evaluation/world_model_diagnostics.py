@@ -45,6 +45,7 @@ from rodforesight.core.data.store import PHASES, SPLITS, DemoStore, DemoView
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.policy import Frame, context_for, frames_for, select_chunk
 from rodforesight.core.registry import get_registry
+from rodforesight.core.rollout.components import create
 from rodforesight.core.task import ActionBounds, Stage2Spec, TaskSpec
 
 #: A panel is *diverse* when its proposals' mean pairwise action distance (:func:`action_diversity`)
@@ -296,7 +297,7 @@ def build_world_model(spec: ModelSpec) -> Any:
     if comp.type == "none":
         raise ValueError(f"world model {spec.label!r}: 'none' predicts nothing; the baseline without a world "
                          "model (candidate 0) is always reported")
-    return get_registry().create_from("world_models", comp, slot="world_model")
+    return create("world_models", comp, "world_model", get_registry())
 
 
 def predict_panels(model: Any, bs: BranchSet, *, label: str = "model", progress: bool = True) -> np.ndarray:
@@ -457,7 +458,8 @@ def diagnose_world_models(branches: str | Path, models: Sequence[ModelSpec], out
     """Prediction and selection diagnostics of ``models`` on a branch store (see the module docstring).
 
     Writes ``diagnostics.json``, ``diagnostics.md`` and, with matplotlib, ``error_vs_step.png`` and
-    ``panels.png`` into ``out`` when given; returns the report (the JSON's content).
+    ``panels.png`` into ``out`` when given; returns the report (the JSON's content). The selector and every
+    model are built before the branch store's panels are read, so one that cannot be built stops the run at once.
     """
     labels = [m.label for m in models]
     if not models:
@@ -467,13 +469,21 @@ def diagnose_world_models(branches: str | Path, models: Sequence[ModelSpec], out
     if BASELINE in labels:
         raise ValueError(f"{BASELINE!r} is the baseline's label; choose another")
     selector = dict(selector or {"type": "paper", "options": {}})
+    open_branch_store(branches).close()  # a missing or foreign store is named before any model loads
+    sel = create("selectors", build(Component, selector, "selector"), "selector", get_registry())
+    built = []  # every model first: one whose weights cannot load stops the run before any prediction
+    for spec in models:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model = build_world_model(spec)
+        built.append((spec, model, list(caught), time.perf_counter() - t0))
     bs = load_branches(branches, split, limit)
     p, s2 = bs.panels, bs.stage2
     k, h = p.actions.shape[1:3]
     execute = s2.execute if execute is None else int(execute)
     if not 1 <= execute <= h:
         raise ValueError(f"execute={execute} must lie in [1, horizon={h}]")
-    sel = get_registry().create_from("selectors", build(Component, selector, "selector"), slot="selector")
     true = p.true_g
     eligible = p.valid_through(execute).all(axis=1)
     oracle = np.full(len(p), -1, dtype=np.int64)
@@ -509,20 +519,19 @@ def diagnose_world_models(branches: str | Path, models: Sequence[ModelSpec], out
         "selection": {BASELINE: selection_stats(np.where(eligible, 0, -1), oracle, outcome, eligible, diverse)},
     }
     preds: dict[str, np.ndarray] = {}
-    for spec in models:
+    for spec, model, caught, build_s in built:
         t0 = time.perf_counter()
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as more:
             warnings.simplefilter("always")
-            model = build_world_model(spec)
             pred = predict_panels(model, bs, label=spec.label, progress=progress)
         preds[spec.label] = pred
         picks = select_with(sel, pred, p.actions, eligible, execute)
         report["models"][spec.label] = {
             "component": spec.component, "class": type(model).__name__,
             "privileged": bool(getattr(model, "privileged", False) is True),
-            "warnings": sorted({str(w.message) for w in caught}),
+            "warnings": sorted({str(w.message) for w in caught + list(more)}),
             "nonfinite_predictions": int((~np.isfinite(pred)).any(axis=(2, 3)).sum()),
-            "wall_s": round(time.perf_counter() - t0, 3),
+            "wall_s": round(build_s + time.perf_counter() - t0, 3),
         }
         report["prediction"][spec.label] = prediction_errors(pred, p, execute)
         report["curves"][spec.label] = error_curves(pred, p)

@@ -44,6 +44,25 @@ from .checkpoint import (
 from .datasets import DemoDataset
 
 
+def check_resume(out: str | Path, model: torch.nn.Module) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The resume state in ``out`` (tensors, manifest) once it is known to be one ``model`` can continue
+    from: present, intact (the weights' sha256), a resume state and not another file, of the same config.
+    A :class:`CheckpointError` naming the file says what is wrong, so a command can check every run it will
+    resume before training any."""
+    out = Path(out)
+    if not (out / "resume.json").exists():
+        raise CheckpointError(f"nothing to resume in {str(out)!r} (no resume.json)")
+    tensors, man = load_tensors(out / "resume")
+    if man.get("kind") != "resume":
+        raise CheckpointError(f"{str(out / 'resume.json')!r} is not a resume state (kind {man.get('kind')!r})")
+    if man.get("config") != model.config.to_dict():
+        from .checkpoint import config_mismatch
+
+        diff = config_mismatch(model.config.to_dict(), man.get("config") or {})
+        raise CheckpointError(f"cannot resume: the run in {str(out)!r} used another config: " + "; ".join(diff))
+    return tensors, man
+
+
 @dataclass
 class TrainerConfig:
     """Optimisation and bookkeeping settings of one training run."""
@@ -228,15 +247,7 @@ class Trainer:
 
     def load_resume(self) -> None:
         """Restore the state written by :meth:`save_resume`; refuses a run of another config or data set."""
-        tensors, man = load_tensors(self.out / "resume")
-        if man.get("kind") != "resume":
-            raise CheckpointError(f"{str(self.out / 'resume.json')!r} is not a resume state")
-        if man.get("config") != self.model.config.to_dict():
-            from .checkpoint import config_mismatch
-
-            diff = config_mismatch(self.model.config.to_dict(), man.get("config") or {})
-            raise CheckpointError("cannot resume: the run in " + repr(str(self.out)) + " used another config: "
-                                  + "; ".join(diff))
+        tensors, man = check_resume(self.out, self.model)
         if man.get("data_hash") != self.data_hash:
             raise CheckpointError(f"cannot resume: the run in {str(self.out)!r} trained on data set "
                                   f"{man.get('data_hash')!r}, this one is {self.data_hash!r}")
@@ -261,8 +272,6 @@ class Trainer:
         from tqdm import tqdm
 
         if resume:
-            if not (self.out / "resume.json").exists():
-                raise CheckpointError(f"nothing to resume in {str(self.out)!r} (no resume.json)")
             self.load_resume()
             self.log(f"resuming at epoch {self.epoch + 1}, batch {self.pos}, step {self.step}")
         n, bs = len(self.train_set), self.cfg.batch_size
