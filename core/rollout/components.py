@@ -13,7 +13,7 @@ import json
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from rodforesight.core.config import Component, ConfigError, RunConfig, build
+from rodforesight.core.config import COMPONENT_KINDS, Component, ConfigError, RunConfig, build
 from rodforesight.core.registry import PluginError, get_registry
 from rodforesight.core.weights import component_weights
 
@@ -52,10 +52,12 @@ def components(cfg: RunConfig, diameter_mm: float) -> dict[str, Any]:
     from rodforesight.core.rollout.env import InsertionEnv
     from rodforesight.core.rollout.plant import EnvPlant
 
-    key = json.dumps([cfg.to_dict(), diameter_mm], sort_keys=True)
+    reg = get_registry()
+    data = cfg.to_dict()
+    weights = {slot: component_weights(reg, kind, data[slot]) for slot, kind in COMPONENT_KINDS.items()}
+    key = json.dumps([data, diameter_mm, weights], sort_keys=True)  # new weights at the same path: rebuilt
     if key in _CACHE:
         return _CACHE[key]
-    reg = get_registry()
     task = cfg.task if diameter_mm == cfg.task.rod.diameter_mm else cfg.task.with_diameter(diameter_mm)
     try:
         env = InsertionEnv.from_config(cfg, task=task, registry=reg)
@@ -80,8 +82,7 @@ def components(cfg: RunConfig, diameter_mm: float) -> dict[str, Any]:
     return built
 
 
-def check_components(cfg: RunConfig, diameter_mm: float | None = None, extra: Iterable[ComponentRef] = (),
-                     registry: Any = None) -> None:
+def check_components(cfg: RunConfig, diameter_mm: float | None = None, extra: Iterable[ComponentRef] = ()) -> None:
     """Build every component a run names once, here, before any job is dispatched.
 
     ``cfg``'s own parts are built as a worker builds them (:func:`components`, at ``diameter_mm``, default
@@ -90,7 +91,7 @@ def check_components(cfg: RunConfig, diameter_mm: float | None = None, extra: It
     skipped). A part that cannot be built raises :class:`ComponentError` naming it. An extra component
     already built by this process with the same weight-file contents is not built again.
     """
-    reg = registry or get_registry()
+    reg = get_registry()
     components(cfg, cfg.task.rod.diameter_mm if diameter_mm is None else diameter_mm)
     for kind, component, slot in extra:
         comp = component if isinstance(component, Component) else build(Component, dict(component), slot)
