@@ -71,18 +71,28 @@ class GRUWorldModel:
     def build_trainable(cls, profile: str = "compact", policy_checkpoint: str | None = None,
                         **overrides: Any) -> GRUWorldModelNet:
         """The untrained network; with ``policy_checkpoint`` its encoder copies the frozen policy's encoder."""
-        from rodforesight.core.learning.checkpoint import load_tensors
+        from rodforesight.core.learning.checkpoint import CheckpointError, load_tensors
 
         cfg = GRUWorldModelConfig.from_profile(profile, **overrides)
         state = None
         if policy_checkpoint is not None:
             tensors, manifest = load_tensors(policy_checkpoint)
-            cfg = cfg.with_encoder(manifest["config"])
+            try:
+                DiffusionConfig.from_dict(manifest["config"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise CheckpointError(f"--policy {str(policy_checkpoint)!r} does not hold a diffusion-policy config: "
+                                      f"{exc}") from None
             state = {k[len("encoder."):]: v for k, v in tensors.items() if k.startswith("encoder.")}
+            if not state:
+                raise CheckpointError(f"--policy {str(policy_checkpoint)!r} holds no encoder.* tensors")
+            cfg = cfg.with_encoder(manifest["config"])
         torch.manual_seed(cfg.seed)
         net = GRUWorldModelNet(cfg)
         if state is not None:
-            net.load_encoder_from(state)
+            try:
+                net.load_encoder_from(state)
+            except RuntimeError as exc:
+                raise CheckpointError(f"the encoder of {str(policy_checkpoint)!r} does not fit: {exc}") from None
         return net
 
     @classmethod

@@ -54,6 +54,7 @@ COMMANDS = {
     "collect": ("policy", "collect --trajectories 1 --set stage2.type=\"diffusion\" "
                           "--set stage2.options.checkpoint=\"{f}\" --out {o}"),
     "branches": ("policy", "branches --policy {f} --data {s}/demos --out {o}"),
+    "train": ("policy", "train world-model --branches {s}/branches --policy {f} --out {o}"),
     "diagnose": ("world_model", "diagnose world-model --branches {s}/branches --world-model static "
                                 "--world-model trained=gru:checkpoint={f} --out {o} --no-progress"),
 }
