@@ -145,9 +145,10 @@ def test_bench_perception_times_every_part_per_profile(capsys):
     assert set(rows) == {"clean", "realistic"}
     for r in rows.values():
         assert r["frames"] == 4 and r["path"] == "compiled"  # one case, two samples, two repeats
-        parts = sum(r[f"{k}_ms"] for k in ("render", "sensing", "segment", "estimate"))
         assert all(r[f"{k}_ms"] > 0 for k in ("render", "segment", "estimate"))
-        assert r["total_ms"] == pytest.approx(parts, rel=0.5)
+        # each observation's total is the sum of its parts, so its median is at least every part's median
+        assert all(r[f"{k}_ms"] <= r["total_ms"] + 1e-9 for k in ("render", "sensing", "segment", "estimate"))
+        assert 0 < r["cpu_ms"] <= 5 * r["total_ms"]
         assert r["frames_per_s"] == pytest.approx(1e3 / r["total_ms"])
     assert rows["clean"]["sensing_ms"] < rows["realistic"]["sensing_ms"]  # clean adds no error source
 

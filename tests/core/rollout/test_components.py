@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from rodforesight.core.config import ConfigError, load_config
+from rodforesight.core.config import EXPERT_STAGE2, ConfigError, load_config
 from rodforesight.core.rollout import components as parts
 from rodforesight.core.rollout.components import ComponentError, check_components, create
 
@@ -38,7 +38,7 @@ def test_extra_components_are_checked_once_per_weight_content(bad_weights, tmp_p
     built = []
     real = parts.create
     monkeypatch.setattr(parts, "create", lambda *a, **k: built.append(a[0]) or real(*a, **k))
-    cfg = load_config()
+    cfg = load_config(overrides=list(EXPERT_STAGE2))  # the configuration itself names no world model
     extra = [("world_models", {"type": "gru", "options": {"checkpoint": str(good)}}, "world_model"),
              ("world_models", {"type": "none", "options": {}}, "world_model")]
     check_components(cfg, extra=extra)
