@@ -37,6 +37,7 @@ from rodforesight.core.cases import InsertionCase
 from rodforesight.core.geometry import Geometry, g_from_tip, peak_bending_strain, straight_pose
 from rodforesight.core.task import TaskSpec
 
+from .end import FlatEnd
 from .hole import hole_distance
 from .rod import X_TO_Y, Section
 
@@ -153,13 +154,16 @@ class _Model:
             LoadMassProportional,
             MarkerBodyMass,
             MarkerBodyPosition,
+            MarkerBodyRigid,
             MarkerNodeCoordinate,
             MarkerNodePosition,
+            MarkerNodeRigid,
             NodePointGround,
             NodeRigidBodyRxyz,
             ObjectBeamGeometricallyExact,
             ObjectConnectorCartesianSpringDamper,
             ObjectConnectorCoordinate,
+            ObjectConnectorRigidBodySpringDamper,
             ObjectGround,
         )
 
@@ -214,8 +218,9 @@ class _Model:
         # contact points: ground marker at the origin and rod points
         ground = mbs.AddObject(ObjectGround())
         m0 = mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
+        self.flat = rod.end.shape != "hemisphere"
         self.contact_markers = []
-        for i in range(n + 1):
+        for i in range(n if self.flat else n + 1):  # a flat end: the end body replaces the tip sphere
             self.contact_markers.append(mbs.AddMarker(MarkerNodePosition(nodeNumber=self.nodes[i])))
         if opts.midpoints:
             for o in self.elems:
@@ -260,6 +265,25 @@ class _Model:
                     )
                 )
             )
+        self.end = None
+        if self.flat:
+            self.end = FlatEnd(
+                self.radius,
+                rod.end.rim_radius_mm() * 1e-3,
+                *self.hole_dims,
+                opts.contact_stiffness,
+                opts.contact_damping,
+                opts.contact_smoothing,
+                self.mu,
+                opts.friction_velocity,
+            )
+            mg_rigid = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
+            m_tip = mbs.AddMarker(MarkerNodeRigid(nodeNumber=self.nodes[-1]))
+            self.end_obj = mbs.AddObject(
+                ObjectConnectorRigidBodySpringDamper(
+                    markerNumbers=[mg_rigid, m_tip], springForceTorqueUserFunction=self._end_fn
+                )
+            )
         mbs.SetPreStepUserFunction(self._pre_step)
         mbs.Assemble()
         self.n_ode2 = len(mbs.systemData.GetODE2Coordinates())
@@ -278,7 +302,8 @@ class _Model:
         """Positions and velocities (m, m/s) of every contact point for coordinates ``q``."""
         pos = self.positions(q)
         vel = self.positions(v) - self.ref_points if v is not None else np.zeros_like(pos)
-        pts, vels = [pos], [vel]
+        k = len(pos) - 1 if self.flat else len(pos)  # a flat end: no tip sphere
+        pts, vels = [pos[:k]], [vel[:k]]
         if self.opts.midpoints:
             pts.append(0.5 * (pos[1:] + pos[:-1]))
             vels.append(0.5 * (vel[1:] + vel[:-1]))
@@ -289,9 +314,33 @@ class _Model:
         return np.concatenate(pts), np.concatenate(vels)
 
     def min_gap(self, q: np.ndarray) -> float:
-        """Smallest surface gap (m) over the contact points."""
+        """Smallest surface gap (m) over the contact points (and the flat end body)."""
         pts, _ = self.contact_points(q)
-        return min(hole_distance(p, *self.hole_dims)[0] for p in pts) - self.radius
+        g = min(hole_distance(p, *self.hole_dims)[0] for p in pts) - self.radius
+        if self.end is not None:
+            g = min(g, self.end_contact(q, np.zeros_like(q))[2])
+        return g
+
+    def end_contact(self, q: np.ndarray, v: np.ndarray):
+        """The flat end's (force, moment about the tip node, smallest gap, contact count) at ``q``, ``v``."""
+        idx = self.mbs.GetNodeODE2Index(self.nodes[-1])
+        x = self.ref_points[-1] + q[idx : idx + 3]
+        A = self.tip_rotation(q) @ X_TO_Y  # node frame: beam axis on local x
+        import exudyn as exu
+
+        w = np.asarray(self.mbs.GetNodeOutput(self.nodes[-1], exu.OutputVariableType.AngularVelocity))
+        if not np.any(v):
+            w = np.zeros(3)
+        return self.end.contacts(x, A, v[idx : idx + 3], w)
+
+    def _end_fn(self, mbs, t, itemNumber, displacement, rotation, velocity, angularVelocity, stiffness, damping,
+                rotJ0, rotJ1, offset):
+        f, m, gap, _ = self.end.contacts(
+            np.asarray(displacement), np.asarray(rotJ1), np.asarray(velocity), np.asarray(angularVelocity)
+        )
+        if -gap > self.max_pen[0]:
+            self.max_pen[0] = -gap
+        return list(-f) + list(-m)  # the connector applies minus the returned wrench to its second marker
 
     def edge_points(self, pos: np.ndarray) -> list[tuple[int, float]]:
         """(element, local x) where an element crosses the entry plane y = 0."""
@@ -300,7 +349,10 @@ class _Model:
             y0, y1 = pos[e, 1], pos[e + 1, 1]
             if (y0 < 0.0) != (y1 < 0.0):
                 xi = y0 / (y0 - y1)
-                out.append((e, (xi - 0.5) * float(self.s[e + 1] - self.s[e])))
+                ell = float(self.s[e + 1] - self.s[e])
+                if self.flat and e == len(self.elems) - 1:
+                    xi = min(xi, 1.0 - self.radius / ell)  # stop one rod radius before the end face
+                out.append((e, (xi - 0.5) * ell))
         return out
 
     def update_edge_contacts(self, q: np.ndarray) -> None:
@@ -528,6 +580,9 @@ class ExudynBackend(RodBackend):
             if gap < 0:
                 force += f
                 count += 1
+        if m.end is not None:
+            f, _, gap, k = m.end_contact(q, v)
+            force, count, gmin = force + f, count + k, min(gmin, gap)
         strain = peak_bending_strain(pos * 1e3, 0.5 * state.key.diameter_mm)
         new = ExudynState(state.time + dt, state.key, q, v, c1, R1, dict(state.meta))
         solver = m.mbs.sys.get("dynamicSolver")
@@ -577,7 +632,11 @@ class ExudynBackend(RodBackend):
         return {
             **super().describe(),
             "engine": f"exudyn {exu.__version__}",
-            "rod_end": "hemisphere (contact spheres of the rod radius at nodes and midpoints); task.rod.end="
-                        f"{self.task.rod.end.shape} is not modelled by this engine",
+            "rod_end": (
+                "hemisphere (the tip node's contact sphere of the rod radius)"
+                if self.task.rod.end.shape == "hemisphere"
+                else f"{self.task.rod.end.shape}: flat end face, rim rounded {self.task.rod.end.rim_radius_mm():g} mm "
+                "(end body on the tip node: 32 rim balls + 128 entry-edge points, one rigid-body contact wrench)"
+            ),
             "options": {f.name: getattr(self.options, f.name) for f in fields(self.options)},
         }

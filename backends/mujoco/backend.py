@@ -46,6 +46,7 @@ class MujocoOptions:
     bore_segments: int = 24
     statics_tolerance: float = 1e-10  # max |qvel| (m/s) at which a static solve counts as settled
     statics_max_steps: int = 40000
+    end_solref: float = 2e-4  # s, time constant of the two connects that hold a flat end on the last edge
     require: tuple[str, ...] = ()  # capabilities the run needs; a missing one raises CapabilityError
 
     def __post_init__(self) -> None:
@@ -61,6 +62,8 @@ class MujocoOptions:
             )
         if self.friction not in ("dynamic", "static"):
             raise ValueError(f"mujoco.friction={self.friction!r} is not allowed; allowed: dynamic, static")
+        if not self.end_solref > 0:
+            raise ValueError(f"mujoco.end_solref={self.end_solref!r} must be > 0")
         if self.max_penetration_mm <= 0 or self.max_speed_mps <= 0:
             raise ValueError("mujoco.max_penetration_mm and max_speed_mps must be > 0")
         if len(self.solimp) != 3:
@@ -171,7 +174,7 @@ class MujocoBackend(RodBackend):
                 dist = d.contact.dist[: d.ncon]
                 max_pen = max(max_pen, float(-dist.min()) * 1e3)
             if (k + 1) % 25 == 0 or k + 1 == n:
-                bad = self._failure(bm, max_pen)
+                bad = self._failure(bm, max_pen, state.key.diameter_mm)
                 if bad:
                     return state, StepInfo(False, substeps=k + 1, reason=bad)
         self._set_gripper(bm, state.gripper.moved(a, 1.0), np.zeros(6))
@@ -190,11 +193,13 @@ class MujocoBackend(RodBackend):
         )
         return new, info
 
-    def _failure(self, bm: BuiltModel, max_pen_mm: float) -> str | None:
+    def _failure(self, bm: BuiltModel, max_pen_mm: float, bm_diameter_mm: float) -> str | None:
         d = bm.data
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             return "mujoco: non-finite state (simulation diverged)"
-        speed = float(np.abs(np.delete(d.qvel, np.s_[bm.gripper_vadr : bm.gripper_vadr + 6])).max())
+        # material speed in m/s: twist hinges and the end body's ball carry rad/s, read as the surface
+        # speed ω·r (a twist dof of this thin rod spins at tens of rad/s in frictional contact: cm/s)
+        speed = bm.max_speed(0.5e-3 * bm_diameter_mm)
         if speed > self.options.max_speed_mps:
             return f"mujoco: rod speed {speed:.3g} m/s exceeds max_speed_mps (unstable)"
         if max_pen_mm > self.options.max_penetration_mm:
@@ -229,7 +234,12 @@ class MujocoBackend(RodBackend):
         )
 
     def geometry(self, state: MujocoState) -> Geometry:
-        """Vertex centreline (mm), distal geometry from the tip vertex and the last edge."""
+        """Centreline (mm) and distal geometry: the centre of the distal section and the rod axis there.
+
+        A flat end: the end face's centre and the end body's axis (the last edge's direction, which the
+        end body is held on); the flex's round end: the tip vertex and the last edge. Both come from the
+        rod's own configuration, never from contact points.
+        """
         bm = self._built(state.key)
         bm.set_state(state.physics)
         import mujoco
@@ -238,8 +248,12 @@ class MujocoBackend(RodBackend):
         if hasattr(mujoco, "mj_flex"):
             mujoco.mj_flex(bm.model, bm.data)
         pts = bm.centreline_mm()
-        t = pts[-1] - pts[-2]
-        t /= np.linalg.norm(t)
+        axis = bm.end_axis()
+        if axis is not None:
+            t = axis
+        else:
+            t = pts[-1] - pts[-2]
+            t /= np.linalg.norm(t)
         return Geometry(
             g=g_from_tip(pts[-1], t),
             centreline=pts,
@@ -265,10 +279,18 @@ class MujocoBackend(RodBackend):
             **super().describe(),
             "engine": f"mujoco {mujoco.__version__}",
             "rod_model": rod_path(),
-            "rod_end": "hemisphere (the flex capsule's round end); task.rod.end="
-                        f"{self.task.rod.end.shape} is not modelled by this engine",
+            "rod_end": self._rod_end(),
             "options": {f.name: getattr(self.options, f.name) for f in fields(self.options)},
         }
+
+    def _rod_end(self) -> str:
+        end = self.task.rod.end
+        if end.shape == "hemisphere" or rod_path_is_legacy():
+            return "hemisphere of the rod radius (the flex capsule's round end)"
+        return (
+            f"{end.shape}: flat end face, rim rounded {end.rim_radius_mm():g} mm (rigid end body over the last "
+            "rod radius, held on the last edge by two connects: core and side cylinders + 32 rim balls)"
+        )
 
     @staticmethod
     def _set_gripper(bm: BuiltModel, grip: GripperPose, rate: np.ndarray) -> None:
@@ -280,6 +302,13 @@ class MujocoBackend(RodBackend):
             rate[:3] * 1e-3,
             grip.rotation.T @ w_world,
         )
+
+
+def rod_path_is_legacy() -> bool:
+    """Whether the installed MuJoCo builds the legacy cable rod (no flat end body there)."""
+    from .model import rod_path
+
+    return rod_path() != "flexcomp"
 
 
 _ENGINE_WARNINGS: list[str] = []

@@ -38,6 +38,51 @@ class ContactParams:
 
 
 @dataclass(frozen=True)
+class EndBody:
+    """A rigid flat end on the rod: a body held on the flex's last edge by two ``connect`` equalities.
+
+    Body frame: origin at the flex's last vertex, +y along the last edge (the rod axis). Its surface is
+    the native backend's end body: a core cylinder of radius ``radius_m − rim_m`` up to the end face at
+    ``length_m``, the rod's side (radius ``radius_m``) up to ``length_m − rim_m``, and ``rim_points``
+    balls of radius ``rim_m`` on the rim's tube-centre circle (the rounded rim). ``length_m`` ≥ the rod
+    radius, so the flex capsule's round end lies inside it. ``edge_m``: the last edge's length (the
+    second anchor sits on the last-but-one vertex).
+    """
+
+    length_m: float
+    rim_m: float
+    edge_m: float
+    mass: float
+    rim_points: int = 32
+    solref: float = 2e-4
+
+    def xml(self, radius_m: float, last: str, previous: str, pos: np.ndarray) -> tuple[str, str]:
+        """(body MJCF under the gripper at ``pos``, the last vertex, and its two connect equalities)."""
+        c, rho_e, r = self.length_m, self.rim_m, radius_m
+        side = c - rho_e
+        rim = []
+        for k in range(self.rim_points):
+            phi = 2 * math.pi * k / self.rim_points
+            p = [(r - rho_e) * math.cos(phi), side, (r - rho_e) * math.sin(phi)]
+            rim.append(f'<geom class="rod_end" type="sphere" size="{rho_e:.9g}" pos="{_fmt(p)}" mass="0"/>')
+        rims = "\n        ".join(rim)
+        body = f"""<body name="rod_end" pos="{_fmt(pos)}">
+        <joint name="rod_end_x" type="slide" axis="1 0 0"/>
+        <joint name="rod_end_y" type="slide" axis="0 1 0"/>
+        <joint name="rod_end_z" type="slide" axis="0 0 1"/>
+        <joint name="rod_end_rot" type="ball"/>
+        <geom class="rod_end" name="rod_end_core" type="cylinder" size="{r - rho_e:.9g} {0.5 * c:.9g}"
+              pos="0 {0.5 * c:.9g} 0" zaxis="0 1 0" mass="{self.mass:.9g}"/>
+        <geom class="rod_end" name="rod_end_side" type="cylinder" size="{r:.9g} {0.5 * side:.9g}"
+              pos="0 {0.5 * side:.9g} 0" zaxis="0 1 0" mass="0"/>
+        {rims}
+      </body>"""
+        eq = f"""<connect body1="rod_end" body2="{last}" anchor="0 0 0" solref="{self.solref:.9g} 1"/>
+    <connect body1="rod_end" body2="{previous}" anchor="0 {-self.edge_m:.9g} 0" solref="{self.solref:.9g} 1"/>"""
+        return body, eq
+
+
+@dataclass(frozen=True)
 class RodModel:
     """Everything the MJCF needs: rod points (gripper-local or world, metres), pins, material, scene."""
 
@@ -54,6 +99,7 @@ class RodModel:
     bore_segments: int = 24
     edge_solref: float = 1e-5
     damping: float = 0.0
+    end: EndBody | None = None  # None: the flex's own round end (hemisphere)
 
     def __post_init__(self) -> None:
         if self.timestep <= 0:
@@ -113,12 +159,17 @@ def rod_xml(model: RodModel) -> str:
       {pins}
     </flexcomp>"""
     body = flex
+    end_body, equality = "", ""
+    if model.end is not None:
+        end_body, equality = model.end.xml(model.radius_m, f"rod_{n - 1}", f"rod_{n - 2}", model.points_m[-1])
+        equality = f"<equality>\n    {equality}\n  </equality>"
+        body = flex + "\n      " + end_body
     if model.in_gripper:
         gm = model.gripper_mass
         body = f"""<body name="gripper" gravcomp="1">
       <freejoint name="gripper"/>
       <inertial pos="0 0 0" mass="{gm:.9g}" diaginertia="{_fmt([gm * 1e-2] * 3)}"/>
-      {flex}
+      {body}
     </body>"""
     holder = (
         holder_geoms(model.hole, 2 * model.radius_m, model.bore_segments) if model.hole is not None else ""
@@ -130,12 +181,19 @@ def rod_xml(model: RodModel) -> str:
   <default>
     <default class="holder">
       <geom condim="3" friction="{c.friction:.9g} 0.005 0.0001" solref="{_fmt(c.solref)}"
-            solimp="{_fmt(c.solimp)}" margin="{c.margin_m:.9g}" rgba="0.6 0.6 0.65 1"/>
+            solimp="{_fmt(c.solimp)}" margin="{c.margin_m:.9g}" rgba="0.6 0.6 0.65 1"
+            contype="1" conaffinity="3"/>
+    </default>
+    <default class="rod_end">
+      <geom condim="3" friction="{c.friction:.9g} 0.005 0.0001" solref="{_fmt(c.solref)}"
+            solimp="{_fmt(c.solimp)}" margin="{c.margin_m:.9g}" rgba="0.8 0.5 0.2 1"
+            contype="2" conaffinity="0"/>
     </default>
   </default>
   <worldbody>
     {holder}
     {body}
   </worldbody>
+  {equality}
 </mujoco>
 """

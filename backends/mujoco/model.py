@@ -8,6 +8,7 @@ warm start and applied forces, so that a restored state replays bit-exactly.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +17,7 @@ import numpy as np
 from rodforesight.core.task import TaskSpec
 
 from .discretisation import clamped_arc_lengths
-from .mjcf import ContactParams, RodModel, rod_xml
+from .mjcf import ContactParams, EndBody, RodModel, rod_xml
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,19 @@ class BuiltModel:
         self._holder = holder_geoms
         self.spec = state_spec()
         self.size = mujoco.mj_stateSize(model, self.spec)
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "rod_end")
+        self.end_body = int(bid) if bid >= 0 else None
+        self.end_length_m = 0.0  # distal section ahead of the end body's origin (flat end)
+        grip = set(range(vadr, vadr + 6))
+        lin, ang = [], []
+        for j in range(model.njnt):
+            t, adr = int(model.jnt_type[j]), int(model.jnt_dofadr[j])
+            dofs = {0: (), 1: range(adr, adr + 3), 2: (adr,), 3: (adr,)}[t]
+            if t == 0:
+                continue
+            (lin if t == 2 else ang).extend(d for d in dofs if d not in grip)
+        self.linear_dofs = np.asarray(lin, int)  # vertex and end-body slides (m/s)
+        self.angular_dofs = np.asarray(ang, int)  # edge twist hinges and the end body's ball (rad/s)
 
     def get_state(self) -> np.ndarray:
         """The full state vector of the workspace."""
@@ -90,8 +104,30 @@ class BuiltModel:
         self.data.qvel[v + 3 : v + 6] = ang_vel_body
 
     def centreline_mm(self) -> np.ndarray:
-        """Rod vertex positions (mm, hole frame) after kinematics."""
-        return self._read(self.model, self.data) * 1e3
+        """Rod centreline (mm, hole frame) after kinematics: the flex vertices and, with an end body, the
+        centre of the distal section (the end face) on the end body's axis."""
+        pts = self._read(self.model, self.data)
+        if self.end_body is not None:
+            pts = np.vstack([pts, self.end_face_m()])
+        return pts * 1e3
+
+    def end_axis(self) -> np.ndarray | None:
+        """Unit rod axis of the end body (its body +y), or None for the flex's own round end."""
+        if self.end_body is None:
+            return None
+        return np.array(self.data.xmat[self.end_body]).reshape(3, 3)[:, 1]
+
+    def end_face_m(self) -> np.ndarray:
+        """Centre of the end face (m): the end body's origin plus its length along its axis."""
+        return np.array(self.data.xpos[self.end_body]) + self.end_length_m * self.end_axis()
+
+    def max_speed(self, radius_m: float) -> float:
+        """Fastest material speed of the rod relative to the gripper (m/s): vertex and end-body slides,
+        and the rotational dofs (twist hinges, end-body ball) as the surface speed ω·r of the section."""
+        v = self.data.qvel
+        lin = float(np.abs(v[self.linear_dofs]).max()) if len(self.linear_dofs) else 0.0
+        ang = float(np.abs(v[self.angular_dofs]).max()) * radius_m if len(self.angular_dofs) else 0.0
+        return max(lin, ang)
 
     def is_holder_geom(self, gid: int) -> bool:
         """Whether a geom id belongs to the holder block."""
@@ -113,10 +149,22 @@ def build_model(task: TaskSpec, key: ModelKey, options: Any) -> BuiltModel:
     material = task.material(key.material)
     s0, s1 = task.grasp.band(key.grasp, rod)
     sc = 0.5 * (s0 + s1)
-    s, held = clamped_arc_lengths(rod.length_mm, rod.elements, (s0, s1))
+    flat = rod.end.shape != "hemisphere" and rod_path() == "flexcomp"
+    end_mm = 2 * rod.radius_mm if flat else 0.0  # a flat end: the last rod diameter is the rigid end body
+    s, held = clamped_arc_lengths(rod.length_mm - end_mm, rod.elements, (s0, s1))
     local = np.zeros((len(s), 3))
     local[:, 1] = (s - sc) * 1e-3  # gripper body +y is the rod axis, origin at the band centre
     cp = contact_params(task, options)
+    end = None
+    if flat:
+        r = rod.radius_mm * 1e-3
+        end = EndBody(
+            length_m=end_mm * 1e-3,
+            rim_m=rod.end.rim_radius_mm() * 1e-3,
+            edge_m=float(s[-1] - s[-2]) * 1e-3,
+            mass=material.density * math.pi * r * r * end_mm * 1e-3,
+            solref=options.end_solref,
+        )
     if rod_path() == "flexcomp":
         spec = RodModel(
             local,
@@ -129,6 +177,7 @@ def build_model(task: TaskSpec, key: ModelKey, options: Any) -> BuiltModel:
             hole=task.hole,
             contact=cp,
             bore_segments=options.bore_segments,
+            end=end,
         )
         model = mujoco.MjModel.from_xml_string(rod_xml(spec))
         reader = flex_reader(model)
@@ -139,7 +188,10 @@ def build_model(task: TaskSpec, key: ModelKey, options: Any) -> BuiltModel:
     data = mujoco.MjData(model)
     holder = {i for i in range(model.ngeom) if model.geom_bodyid[i] == 0}
     jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "gripper")
-    return BuiltModel(model, data, reader, holder, int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid]))
+    bm = BuiltModel(model, data, reader, holder, int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid]))
+    if end is not None:
+        bm.end_length_m = end.length_m
+    return bm
 
 
 def flex_reader(model: Any):

@@ -41,6 +41,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also roll 8 branches × H controls of random Stage 2 actions from the contact state "
         "and count nonconverged transitions (0: skip)",
     )
+    b.add_argument(
+        "--near-entry",
+        type=nonneg_int,
+        default=0,
+        metavar="H",
+        help="also roll 8 branches × H controls of random Stage 2 actions from each of six near-entry "
+        "starts (the rod end at first touch of the entry) and count nonconverged transitions (0: skip)",
+    )
+    b.add_argument("--rod-end", choices=("flat", "chamfer", "hemisphere"),
+                   help="task.rod.end.shape for this run (default: the task's, flat)")
+    b.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a backend option (JSON value), e.g. --option timestep=1e-4; repeatable")
     b.add_argument("--json", action="store_true", help="print the same figures as JSON")
     b.set_defaults(func=run)
     d = s.add_parser("decision", help="wall time of one Stage 2 decision (8 proposals x 20 DDIM steps) and "
@@ -69,10 +81,28 @@ def run(args: argparse.Namespace) -> int:
     """Measure each backend; a backend that cannot run gets an error row."""
     if args.repeats < 1 or args.batch < 1:
         raise ValueError(f"--repeats={args.repeats} and --batch={args.batch} must be >= 1")
+    options = {}
+    for item in args.option:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--option {item!r} must be KEY=VALUE")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            options[key] = value
+    task = None
+    if args.rod_end:
+        from dataclasses import replace
+
+        from rodforesight.core.task import RodEndSpec, TaskSpec
+
+        t = TaskSpec()
+        task = replace(t, rod=replace(t.rod, end=RodEndSpec(shape=args.rod_end)))
     rows = []
     for name in [n.strip() for n in args.backends.split(",") if n.strip()]:
         try:
-            rows.append(bench_backend(name, args.repeats, args.batch, args.robustness))
+            rows.append(bench_backend(name, args.repeats, args.batch, args.robustness, args.near_entry, task,
+                                      **options))
         except Exception as exc:  # noqa: BLE001 - one broken backend must not hide the others' figures
             rows.append({"backend": name, "error": f"{type(exc).__name__}: {exc}"})
     if args.json:
@@ -108,6 +138,18 @@ def run(args: argparse.Namespace) -> int:
                 f"{r['robust_transitions']} transitions did not converge "
                 f"({r['robust_ms_per_batch_step']:.3g} ms per batch step)"
             )
+        if "near_entry_transitions" in r:
+            print(
+                f"{'':<10}  random Stage 2 actions near the entry: {r['near_entry_failures']} of "
+                f"{r['near_entry_transitions']} transitions did not converge "
+                f"({100 * r['near_entry_failure_rate']:.1f} %, {r['near_entry_ms_per_control']:.3g} ms per control)"
+            )
+            for st in r["near_entry_starts"]:
+                note = f" (setup: {st['setup']})" if st["setup"] else ""
+                print(f"{'':<12}{st['case']}: {st['failures']} of {st['transitions']}, touched after "
+                      f"{st['pushes']} pushes{note}")
+            for why, n in r["near_entry_reasons"].items():
+                print(f"{'':<12}{n} × {why}")
     return 0 if all("error" not in r for r in rows) else 1
 
 

@@ -46,6 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.05,
         help="stated pre-contact agreement tolerance on the tip trajectory",
     )
+    p.add_argument("--no-end-cases", action="store_true",
+                   help="skip the rod-end verification pushes (offset 0.3 mm enters, 2 mm jams)")
     add_case_args(p)
     add_config_args(p)
     p.set_defaults(func=run)
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     cases = cases_from_args(args)
     out = out_dir(args.out)
     options = CompareOptions(args.max_steps, args.target_depth_mm, args.misalign_mm, args.misalign_deg,
-                             args.contact_gap_mm, args.tolerance_mm)
+                             args.contact_gap_mm, args.tolerance_mm, not args.no_end_cases)
     results, describe = compare_backends(cfg, names, ref_name, cases, out, options)
     write_run_manifest(out, cfg, "compare", backends=names, reference=ref_name, cases=[c.id for c in cases],
                        describe=describe)

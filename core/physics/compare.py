@@ -41,6 +41,7 @@ class CompareOptions:
     misalign_deg: float = 1.5
     contact_gap_mm: float = 0.02
     tolerance_mm: float = 0.05
+    end_cases: bool = True
 
 
 # -- the action plan -------------------------------------------------------------------------------------
@@ -84,29 +85,10 @@ def plan_actions(
 
 
 # -- a backend-independent contact measure ---------------------------------------------------------------
-def holder_gap_mm(
-    centreline_mm: np.ndarray,
-    radius_mm: float,
-    hole_radius_mm: float,
-    depth_mm: float,
-    half_width_mm: float,
-    resample_mm: float = 0.1,
-) -> float:
-    """Smallest surface gap between the rod (its centreline swept by the radius) and the holder.
-
-    The centreline is resampled every ``resample_mm`` so that the entry edge is not missed between
-    nodes; negative means penetration. The same geometry judges every backend.
-    """
-    c = np.asarray(centreline_mm, dtype=float)
-    seg = np.diff(c, axis=0)
-    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / resample_mm).astype(int))
-    pts = np.concatenate(
-        [c[i] + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * seg[i] for i, k in enumerate(n)]
-        + [c[-1:]]
-    )
+def _holder_distance(pts: np.ndarray, R: float, depth_mm: float, half_width_mm: float) -> np.ndarray:
+    """Signed distance of points (mm, hole frame) to the holder surface: face, entry edge, bore, bottom."""
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
     rho = np.hypot(x, z)
-    R = hole_radius_mm
     near = (np.abs(x) <= half_width_mm) & (np.abs(z) <= half_width_mm)
     d = np.full(len(pts), np.inf)
     front = near & (y <= 0)
@@ -117,7 +99,55 @@ def holder_gap_mm(
     d[bore] = np.minimum(R - rho[bore], depth_mm - y[bore])
     solid = near & (y > 0) & ~bore
     d[solid] = -np.minimum(y[solid], np.where(y[solid] < depth_mm, rho[solid] - R, y[solid] - depth_mm))
-    return float(d.min() - radius_mm)
+    return d
+
+
+def holder_gap_mm(
+    centreline_mm: np.ndarray,
+    radius_mm: float,
+    hole_radius_mm: float,
+    depth_mm: float,
+    half_width_mm: float,
+    resample_mm: float = 0.1,
+    rim_mm: float | None = None,
+) -> float:
+    """Smallest surface gap between the rod (its centreline swept by the radius) and the holder.
+
+    The centreline is resampled every ``resample_mm`` so that the entry edge is not missed between
+    nodes; negative means penetration. The same geometry judges every backend. ``rim_mm`` given: a
+    flat end (the last centreline point is the end face's centre), so the last rod radius is the end
+    body — the native backend's core cylinder of radius r − ρ_e swept by a ball of ρ_e = ``rim_mm`` —
+    judged by 32 rim balls and 128 entry-edge points; otherwise the round end of the swept radius.
+    """
+    c = np.asarray(centreline_mm, dtype=float)
+    seg = np.diff(c, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / resample_mm).astype(int))
+    pts = np.concatenate(
+        [c[i] + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * seg[i] for i, k in enumerate(n)]
+        + [c[-1:]]
+    )
+    R = hole_radius_mm
+    if rim_mm is None:
+        return float(_holder_distance(pts, R, depth_mm, half_width_mm).min() - radius_mm)
+    r, rho_e = radius_mm, rim_mm
+    tip = c[-1]
+    t = seg[-1] / np.linalg.norm(seg[-1])
+    behind = np.einsum("ij,j->i", tip - pts, t) >= r - 1e-9  # the swept spheres end one radius behind the face
+    gaps = [_holder_distance(pts[behind], R, depth_mm, half_width_mm) - r]
+    u = np.cross(t, [1.0, 0.0, 0.0] if abs(t[0]) < 0.9 else [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(t, u)
+    phi = 2 * np.pi * np.arange(32) / 32
+    rim = tip - rho_e * t + (r - rho_e) * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
+    gaps.append(_holder_distance(rim, R, depth_mm, half_width_mm) - rho_e)
+    phi = 2 * np.pi * np.arange(128) / 128
+    e = np.stack([R * np.cos(phi), np.zeros_like(phi), R * np.sin(phi)], 1) - tip
+    a = np.clip(e @ t, -2 * r, -rho_e)
+    lat = e - np.outer(e @ t, t)
+    rl = np.linalg.norm(lat, axis=1)
+    lat *= np.minimum(1.0, (r - rho_e) / np.maximum(rl, 1e-15))[:, None]
+    gaps.append(np.linalg.norm(e - (np.outer(a, t) + lat), axis=1) - rho_e)
+    return float(min(g.min() for g in gaps if len(g)))
 
 
 # -- running ---------------------------------------------------------------------------------------------
@@ -133,6 +163,8 @@ class Rollout:
     gap_mm: np.ndarray  # [T+1] holder gap from the centreline, the same measure for every backend
     wall_s: float
     failure: str | None
+    axial_force_n: np.ndarray | None = None  # [T] contact force on the rod against +y (into the hole), N
+    penetration_mm: np.ndarray | None = None  # [T] deepest contact of the backend's own contact model, mm
 
 
 def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float, hole: Any) -> Rollout:
@@ -140,11 +172,14 @@ def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float, h
     state = backend.reset(case)
     geo = backend.geometry(state)
     R = 0.5 * case.diameter_mm + hole.clearance_mm
+    end = backend.task.rod.end
+    rim = None if end.shape == "hemisphere" else end.rim_radius_mm()
 
     def gap(g) -> float:
-        return holder_gap_mm(g.centreline, g.radius_mm, R, hole.depth_mm, hole.holder_half_width_mm)
+        return holder_gap_mm(g.centreline, g.radius_mm, R, hole.depth_mm, hole.holder_half_width_mm, rim_mm=rim)
 
     gs, tips, ts, contact, gaps = [geo.g], [geo.tip], [0.0], [], [gap(geo)]
+    axial, pen = [], []
     failure = None
     t0 = time.perf_counter()
     for k, a in enumerate(actions):
@@ -158,6 +193,8 @@ def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float, h
         ts.append(state.time)
         contact.append(info.contact_count > 0)
         gaps.append(gap(geo))
+        axial.append(-float(info.contact_force_n[1]))
+        pen.append(penetration_mm(info))
     wall = time.perf_counter() - t0  # includes the (small) gap evaluation of every state
     return Rollout(
         backend.name,
@@ -168,7 +205,17 @@ def rollout(backend: Any, case: InsertionCase, actions: np.ndarray, dt: float, h
         np.asarray(gaps),
         wall,
         failure,
+        np.asarray(axial),
+        np.asarray(pen),
     )
+
+
+def penetration_mm(info: Any) -> float:
+    """Deepest penetration of a step by the backend's own contact model (mm, ≥ 0): minus its smallest
+    surface gap (a barrier never penetrates: 0), or the deepest penetration it reports over the step."""
+    g = info.min_gap_mm
+    pen = max(0.0, -float(g)) if np.isfinite(g) else 0.0
+    return max(pen, float(info.extras.get("max_penetration_mm", 0.0) or 0.0))
 
 
 def statics_rows(backend: Any) -> list[dict[str, Any]]:
@@ -215,6 +262,106 @@ def deviations(r: Rollout, ref: Rollout) -> dict[str, float | None]:
         "post_contact_final_mm": float(d[n - 1]) if n > k else None,
         "compared_steps": n - 1,
     }
+
+
+# -- the rod-end verification cases ---------------------------------------------------------------------
+#: the native backend's ``rod_end`` verification: a straight steel 4 mm rod 3 mm in front of the face,
+#: pushed along the hole axis 0.25 mm per control, at 0.3 mm (enters) and 2 mm (a flat end jams) off axis
+END_CASES = ((0.3, 28), (2.0, 20))
+END_PUSH = np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0])
+
+
+def end_outcome(depth_max_mm: float, depth_mm: float, force_max_n: float, failed_in_contact: bool) -> str:
+    """``enters`` (the end is > 1 mm inside), ``jams`` (it never passed the face while the thrust exceeded
+    100 N or the push ended as a recorded failure in contact), else ``other``."""
+    if depth_mm > 1.0:
+        return "enters"
+    if depth_max_mm < 0.1 and (force_max_n > 100.0 or failed_in_contact):
+        return "jams"
+    return "other"
+
+
+def rod_end_cases(backend: Any, dt: float) -> list[dict[str, Any]]:
+    """The rod-end verification pushes on one backend: depth, axial force, gaps, penetration, outcome."""
+    task = backend.task
+    hole = task.hole
+    R = 0.5 * 4.0 + hole.clearance_mm
+    end = task.rod.end
+    rim = None if end.shape == "hemisphere" else end.rim_radius_mm()
+    rows = []
+    for offset, pushes in END_CASES:
+        case = InsertionCase(f"rod-end-{offset:g}", "aisi304", 4.0, 1, (0.0, 0.0, 0.0), (offset, 0.0, -3.0, 0.0, 0.0))
+        state = backend.reset(case)
+        depth_max, force_max, pen_max, gmin, ggeo = -math.inf, 0.0, 0.0, math.inf, math.inf
+        failure, touched, info = None, False, None
+        t0 = time.perf_counter()
+        for k in range(pushes):
+            new, info = backend.step(state, END_PUSH, dt)
+            if not info.converged:
+                failure = f"push {k}: {info.reason}"
+                break
+            state = new
+            geo = backend.geometry(state)
+            touched = touched or info.contact_count > 0
+            depth_max = max(depth_max, float(geo.g[2]))
+            force_max = max(force_max, -float(info.contact_force_n[1]))
+            pen_max = max(pen_max, penetration_mm(info))
+            if np.isfinite(info.min_gap_mm):
+                gmin = min(gmin, float(info.min_gap_mm))
+            ggeo = min(ggeo, holder_gap_mm(geo.centreline, geo.radius_mm, R, hole.depth_mm,
+                                           hole.holder_half_width_mm, rim_mm=rim))
+        geo = backend.geometry(state)
+        depth = float(geo.g[2])
+        rows.append(
+            {
+                "offset_mm": offset,
+                "pushes": pushes,
+                "outcome": end_outcome(depth_max, depth, force_max, failure is not None and touched),
+                "final_depth_mm": depth,
+                "final_radial_mm": float(radial_error(geo.g)),
+                "final_tilt_deg": float(tilt_error(geo.g)),
+                "max_axial_force_n": force_max,
+                "final_axial_force_n": -float(info.contact_force_n[1]) if info is not None and info.converged else None,
+                "min_gap_mm": gmin if np.isfinite(gmin) else None,
+                "min_geometric_gap_mm": ggeo if np.isfinite(ggeo) else None,
+                "max_penetration_mm": pen_max,
+                "failure": failure,
+                "wall_s": time.perf_counter() - t0,
+            }
+        )
+    return rows
+
+
+def end_cases_markdown(res: dict[str, list[dict[str, Any]]], ref: str, shape: str) -> str:
+    """The rod-end verification table, every backend side by side per offset."""
+    lines = [
+        "",
+        f"## Rod-end verification (task.rod.end.shape = {shape}; straight push from 3 mm in front, 0.25 mm per "
+        "control)",
+        "",
+        "| offset (mm) | backend | outcome | same as " + ref + " | final depth (mm) | final radial (mm) | "
+        "max axial force (N) | min gap, own (mm) | min gap, geometric (mm) | max penetration (mm) | failure |",
+        "|---" * 11 + "|",
+    ]
+    for i, (offset, _) in enumerate(END_CASES):
+        want = res[ref][i]["outcome"] if ref in res else None
+        for b, rows in res.items():
+            r = rows[i]
+            lines.append(
+                f"| {offset:g} | {b} | {r['outcome']} | {'yes' if r['outcome'] == want else 'NO'} | "
+                f"{r['final_depth_mm']:.3f} | {r['final_radial_mm']:.3f} | {r['max_axial_force_n']:.1f} | "
+                f"{_fmt(r['min_gap_mm'], '.4f')} | {_fmt(r['min_geometric_gap_mm'], '.4f')} | "
+                f"{r['max_penetration_mm']:.4f} | {(r['failure'] or '')[:90]} |"
+            )
+    lines += [
+        "",
+        "Outcome: enters = the end > 1 mm inside; jams = it never passed 0.1 mm while the thrust exceeded 100 N "
+        "or the push ended as a recorded failure in contact. Own gap: the backend's contact model (negative = "
+        "penetration of a soft contact); geometric gap: the rod's centreline and end body judged by the same "
+        "code on every backend (radial and tilt are those of the distal section's centre and axis).",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 # -- reporting -------------------------------------------------------------------------------------------
@@ -297,10 +444,10 @@ def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float,
         lines.append(
             "| backend | statics max abs err (%) | tip dev. pre-contact (mm) | tip dev. post-contact "
             "max / final (mm) | contact onset, reported / geometric (s) | min gap (mm) | "
-            "final depth (mm) | final radial (mm) | final tilt (°) | wall (s) | real-time factor | "
-            "failure |"
+            "final depth (mm) | final radial (mm) | final tilt (°) | max penetration (mm) | "
+            "final axial force (N) | wall (s) | real-time factor | failure |"
         )
-        lines.append("|---" * 12 + "|")
+        lines.append("|---" * 14 + "|")
         for b, row in c["backends"].items():
             errs = [abs(r["error_pct"]) for r in statics.get(b, []) if "error_pct" in r]
             dev = row["deviation"]
@@ -313,7 +460,9 @@ def markdown(statics: dict[str, list[dict]], cases: dict[str, dict], tol: float,
                 f"| {b} | {_fmt(max(errs) if errs else None)} | {_fmt(dev['pre_contact_max_mm'], '.4f')} | "
                 f"{post} | {_fmt(row['contact_onset_s'], '.2f')} / {_fmt(row['geometric_onset_s'], '.2f')} | "
                 f"{_fmt(row['min_gap_mm'], '.4f')} | {_fmt(row['final_depth_mm'], '.2f')} | "
-                f"{_fmt(row['final_radial_mm'])} | {_fmt(row['final_tilt_deg'])} | {row['wall_s']:.2f} | "
+                f"{_fmt(row['final_radial_mm'])} | {_fmt(row['final_tilt_deg'])} | "
+                f"{_fmt(row.get('max_penetration_mm'), '.4f')} | {_fmt(row.get('final_axial_force_n'), '.2f')} | "
+                f"{row['wall_s']:.2f} | "
                 f"{_fmt(row['real_time_factor'], '.2f')} | {row['failure'] or ''} |"
             )
         lines.append("")
@@ -379,6 +528,8 @@ def compare_backends(cfg: RunConfig, names: Sequence[str], ref_name: str, cases:
                 "final_depth_mm": float(r.g[-1, 2]),
                 "final_radial_mm": float(radial_error(r.g[-1])),
                 "final_tilt_deg": float(tilt_error(r.g[-1])),
+                "max_penetration_mm": float(r.penetration_mm.max()) if len(r.penetration_mm) else 0.0,
+                "final_axial_force_n": float(r.axial_force_n[-1]) if len(r.axial_force_n) else 0.0,
                 "wall_s": r.wall_s,
                 "real_time_factor": sim_t / r.wall_s if r.wall_s > 0 else None,
                 "failure": r.failure,
@@ -395,6 +546,9 @@ def compare_backends(cfg: RunConfig, names: Sequence[str], ref_name: str, cases:
         }
     tables = {cid: dict(c) for cid, c in results["cases"].items()}
     report = markdown(statics, tables, options.tolerance_mm, options.contact_gap_mm)
+    if options.end_cases:
+        results["rod_end_cases"] = {n: rod_end_cases(b, dt) for n, b in backends.items()}
+        report += end_cases_markdown(results["rod_end_cases"], ref_name, cfg.task.rod.end.shape)
     ends = {n: b.describe().get("rod_end", "not reported") for n, b in backends.items()}
     results["rod_end"] = {"task": cfg.task.rod.end.shape, "backends": ends}
     report += f"\n## Rod end (task.rod.end.shape = {cfg.task.rod.end.shape})\n\n"

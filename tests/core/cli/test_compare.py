@@ -65,6 +65,7 @@ def test_compare_writes_report_tables_plots_and_manifest(tmp_path):
             "16",
             "--target-depth-mm",
             "1",
+            "--no-end-cases",
         ]
     )
     assert rc == 0
