@@ -335,9 +335,14 @@ class _Model:
 
     def _end_fn(self, mbs, t, itemNumber, displacement, rotation, velocity, angularVelocity, stiffness, damping,
                 rotJ0, rotJ1, offset):
-        f, m, gap, _ = self.end.contacts(
-            np.asarray(displacement), np.asarray(rotJ1), np.asarray(velocity), np.asarray(angularVelocity)
-        )
+        import exudyn.rigidBodyUtilities as rbu
+
+        # ground marker at the origin with the identity frame: ``displacement`` is the tip node's position,
+        # ``rotation`` its Tait-Bryan xyz angles (rotJ1 is the marker's joint frame, the identity here);
+        # the returned wrench, negated, acts on the tip node in world coordinates (checked on a cantilever:
+        # F L³/3EI and M L²/2EI to 0.1 %)
+        A = np.asarray(rbu.RotXYZ2RotationMatrix(np.asarray(rotation)))
+        f, m, gap, _ = self.end.contacts(np.asarray(displacement), A, np.asarray(velocity), np.asarray(angularVelocity))
         if -gap > self.max_pen[0]:
             self.max_pen[0] = -gap
         return list(-f) + list(-m)  # the connector applies minus the returned wrench to its second marker

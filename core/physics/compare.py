@@ -271,12 +271,14 @@ END_CASES = ((0.3, 28), (2.0, 20))
 END_PUSH = np.array([0.0, 0.25, 0.0, 0.0, 0.0, 0.0])
 
 
-def end_outcome(depth_max_mm: float, depth_mm: float, force_max_n: float, failed_in_contact: bool) -> str:
-    """``enters`` (the end is > 1 mm inside), ``jams`` (it never passed the face while the thrust exceeded
-    100 N or the push ended as a recorded failure in contact), else ``other``."""
+def end_outcome(depth_max_mm: float, depth_mm: float, force_max_n: float, failed_in_contact: bool,
+                penetration_mm: float = 0.0) -> str:
+    """``enters`` (the end is > 1 mm inside), ``jams`` (it never passed 0.1 mm beyond the depth a soft
+    contact lets it sink into the holder, ``penetration_mm``, while the thrust exceeded 100 N or the push
+    ended as a recorded failure in contact), else ``other``."""
     if depth_mm > 1.0:
         return "enters"
-    if depth_max_mm < 0.1 and (force_max_n > 100.0 or failed_in_contact):
+    if depth_max_mm - penetration_mm < 0.1 and (force_max_n > 100.0 or failed_in_contact):
         return "jams"
     return "other"
 
@@ -316,7 +318,7 @@ def rod_end_cases(backend: Any, dt: float) -> list[dict[str, Any]]:
             {
                 "offset_mm": offset,
                 "pushes": pushes,
-                "outcome": end_outcome(depth_max, depth, force_max, failure is not None and touched),
+                "outcome": end_outcome(depth_max, depth, force_max, failure is not None and touched, pen_max),
                 "final_depth_mm": depth,
                 "final_radial_mm": float(radial_error(geo.g)),
                 "final_tilt_deg": float(tilt_error(geo.g)),
@@ -355,8 +357,8 @@ def end_cases_markdown(res: dict[str, list[dict[str, Any]]], ref: str, shape: st
             )
     lines += [
         "",
-        "Outcome: enters = the end > 1 mm inside; jams = it never passed 0.1 mm while the thrust exceeded 100 N "
-        "or the push ended as a recorded failure in contact. Own gap: the backend's contact model (negative = "
+        "Outcome: enters = the end > 1 mm inside; jams = it never passed 0.1 mm beyond its own contact "
+        "penetration while the thrust exceeded 100 N or the push ended as a recorded failure in contact. Own gap: the backend's contact model (negative = "
         "penetration of a soft contact); geometric gap: the rod's centreline and end body judged by the same "
         "code on every backend (radial and tilt are those of the distal section's centre and axis).",
         "",

@@ -32,13 +32,15 @@ def test_flat_end_inside_the_bore_reads_the_clearance():
 
 
 @pytest.mark.parametrize(
-    "depth_max, depth, force, failed, outcome",
+    "depth_max, depth, force, failed, pen, outcome",
     [
-        (4.0, 4.0, 0.0, False, "enters"),
-        (-0.002, -0.002, 2600.0, False, "jams"),
-        (0.0, -0.01, 40.0, True, "jams"),
-        (0.5, 0.5, 50.0, False, "other"),
+        (4.0, 4.0, 0.0, False, 0.0, "enters"),
+        (-0.002, -0.002, 2600.0, False, 0.0, "jams"),
+        (0.0, -0.01, 40.0, True, 0.0, "jams"),
+        (0.102, 0.1, 4600.0, True, 0.108, "jams"),  # a penalty contact: the face sits in the holder
+        (0.102, 0.1, 4600.0, True, 0.0, "other"),
+        (0.5, 0.5, 50.0, False, 0.0, "other"),
     ],
 )
-def test_end_outcome(depth_max, depth, force, failed, outcome):
-    assert end_outcome(depth_max, depth, force, failed) == outcome
+def test_end_outcome(depth_max, depth, force, failed, pen, outcome):
+    assert end_outcome(depth_max, depth, force, failed, pen) == outcome
