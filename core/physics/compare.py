@@ -358,7 +358,8 @@ def end_cases_markdown(res: dict[str, list[dict[str, Any]]], ref: str, shape: st
     lines += [
         "",
         "Outcome: enters = the end > 1 mm inside; jams = it never passed 0.1 mm beyond its own contact "
-        "penetration while the thrust exceeded 100 N or the push ended as a recorded failure in contact. Own gap: the backend's contact model (negative = "
+        "penetration while the thrust exceeded 100 N or the push ended as a recorded failure in contact. "
+        "Own gap: the backend's contact model (negative = "
         "penetration of a soft contact); geometric gap: the rod's centreline and end body judged by the same "
         "code on every backend (radial and tilt are those of the distal section's centre and axis).",
         "",
