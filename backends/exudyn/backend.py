@@ -10,6 +10,9 @@ per element that slides to where the element crosses the entry plane, for the en
 user function of the point's position and velocity giving the normal force against the holder surface
 (face, entry edge, bore, bottom): 1e6 N/m with a C1 quadratic onset over 5 µm and damping that fades in
 with it, and regularised Coulomb friction (dynamic coefficient, viscous below ``friction_velocity``).
+A flat (or chamfered) rod end, the task's default, is the native backend's end body on the tip node
+(:mod:`.end`: 32 rim balls and 128 entry-edge points, one rigid-body connector); a hemispherical end
+is the tip node's sphere.
 Why: GeneralContact was 100× slower than real time here and does not finish with friction on these
 beams; user-function connectors are differentiated numerically by Exudyn, so Newton keeps converging.
 Cost: ~60 Python calls per residual evaluation (about 0.4× real time in contact on 2 cores).
@@ -51,7 +54,7 @@ class ExudynOptions:
     newton_tolerance: float = 1e-6
     contact_stiffness: float = 1e6  # N/m, penalty on the surface gap (C1 onset: see contact_smoothing)
     contact_damping: float = 50.0  # N s/m, on the normal approach velocity while in contact
-    friction_velocity: float = 1e-4  # m/s, Coulomb regularisation
+    friction_velocity: float = 1e-3  # m/s, Coulomb regularisation (1e-4 stalls Newton near the entry: README)
     contact_smoothing: float = 5e-6  # m, quadratic onset of the penalty
     midpoints: bool = True  # contact points at element midpoints as well as nodes
     max_penetration_mm: float = 0.5

@@ -67,7 +67,7 @@ class FlatEnd:
     def contacts(self, x: np.ndarray, A: np.ndarray, v: np.ndarray, w: np.ndarray):
         """Contact of the end body at tip position ``x``, rotation ``A``, velocity ``v``, angular velocity
         ``w`` (world). Returns (force on the rod, moment about x, smallest surface gap, contact count)."""
-        from .hole import hole_distance
+        from .hole import hole_distances
 
         force, moment = np.zeros(3), np.zeros(3)
         gmin, count = math.inf, 0
@@ -75,10 +75,7 @@ class FlatEnd:
         arms = self.rim_local() @ A.T
         pts = x + arms
         dims = (self.hole_radius, self.depth, self.half_width, self.block_depth)
-        d = np.empty(len(pts))
-        nrm = np.zeros((len(pts), 3))
-        for i, p in enumerate(pts):
-            d[i], nrm[i] = hole_distance(p, *dims)
+        d, nrm = hole_distances(pts, *dims)
         gap = d - self.rim
         if np.isfinite(gap).any():
             gmin = float(np.min(gap))

@@ -42,3 +42,37 @@ def hole_distance(p: np.ndarray, R: float, D: float, W: float, B: float) -> tupl
         cands.append((R - rho, -er))
         cands.append((D - y, np.array([0.0, -1.0, 0.0])))
     return min(cands, key=lambda c: c[0])
+
+
+def hole_distances(p: np.ndarray, R: float, D: float, W: float, B: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`hole_distance` of many points ``p`` [n, 3] at once: distances [n] and normals [n, 3]."""
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    rho = np.hypot(x, z)
+    safe = np.maximum(rho, 1e-300)
+    er = np.where((rho > 1e-12)[:, None], np.stack([x / safe, 0 * x, z / safe], 1), [1.0, 0.0, 0.0])
+    ey = np.array([0.0, -1.0, 0.0])
+    out = np.full(len(p), np.inf)
+    nrm = np.tile(ey, (len(p), 1))
+    far = (np.abs(x) > W) | (np.abs(z) > W) | (y > B)
+    solid = ~far & (((0.0 < y) & (y < B) & (rho > R)) | ((D <= y) & (y < B) & (rho <= R)))
+    # inside the solid: the nearest way out (face, bore wall, bottom), negative distance
+    cand = np.stack([y, np.where(y < D, rho - R, np.inf), np.where(rho <= R, y - D, np.inf)], 1)
+    k = np.argmin(cand, 1)
+    out = np.where(solid, -cand[np.arange(len(p)), k], out)
+    nrm = np.where((solid & (k == 1))[:, None], -er, nrm)
+    # in front of the entry plane: the face, or the entry edge within the hole's radius
+    front = ~far & ~solid & (y <= 0.0)
+    face = front & (rho >= R)
+    out = np.where(face, -y, out)
+    edge = front & (rho < R)
+    dr, dy = R - rho, -y
+    de = np.hypot(dr, dy)
+    ne = (-er * dr[:, None] + np.stack([0 * y, -dy, 0 * y], 1)) / np.maximum(de, 1e-15)[:, None]
+    out = np.where(edge, de, out)
+    nrm = np.where(edge[:, None], ne, nrm)
+    # in the hole: bore wall or bottom
+    inside = ~far & ~solid & (y > 0.0)
+    wall = inside & (R - rho <= D - y)
+    out = np.where(inside, np.minimum(R - rho, D - y), out)
+    nrm = np.where(wall[:, None], -er, nrm)
+    return out, nrm

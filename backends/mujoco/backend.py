@@ -6,6 +6,8 @@ are pinned to a massive, gravity-compensated gripper body on a free joint whose 
 prescribed before every substep (linear interpolation across the control interval).
 Contact: MuJoCo's soft constraints (solref/solimp on both rod and holder), elliptic Coulomb cone with the
 task's dynamic friction coefficient (MuJoCo has a single coefficient). No plasticity, no barrier.
+A flat (or chamfered) rod end, the task's default, is a rigid end body over the last rod diameter held
+on the flex's last edge by two connects (:class:`.mjcf.EndBody`); a hemispherical end is the flex's own.
 On ``mujoco < 4`` the legacy cable plugin builds the same rod (see :mod:`.legacy`), chosen in
 :func:`.model.build_model` alone.
 """

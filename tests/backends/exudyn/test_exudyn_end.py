@@ -55,3 +55,18 @@ def test_hemisphere_stays_selectable():
     be = ExudynBackend(replace(t, rod=replace(t.rod, end=RodEndSpec(shape="hemisphere"))))
     assert be.describe()["rod_end"].startswith("hemisphere")
     assert ExudynBackend().describe()["rod_end"].startswith("flat")
+
+
+def test_vectorised_hole_distance_equals_the_pointwise_one():
+    from rodforesight.backends.exudyn.hole import hole_distance, hole_distances
+
+    rng = np.random.default_rng(0)
+    p = rng.uniform([-6e-3, -4e-3, -6e-3], [6e-3, 32e-3, 6e-3], (4000, 3))
+    p[:50, 1] = 0.0  # on the entry plane
+    p[50:100, [0, 2]] = 0.0  # on the axis
+    d, n = hole_distances(p, 2.5e-3, 20e-3, 20e-3, 30e-3)
+    ref = [hole_distance(q, 2.5e-3, 20e-3, 20e-3, 30e-3) for q in p]
+    dr, nr = np.array([r[0] for r in ref]), np.array([r[1] for r in ref])
+    fin = np.isfinite(dr)
+    assert np.array_equal(np.isfinite(d), fin)
+    assert np.abs(d[fin] - dr[fin]).max() < 1e-15 and np.abs(n - nr).max() < 1e-12

@@ -52,3 +52,22 @@ def test_flat_end_enters_at_03_mm_and_jams_at_2_mm_as_on_the_native_backend():
     assert enter["min_geometric_gap_mm"] > 0.15  # the bore gap 0.5 − 0.3 = 0.2 mm, less the soft contact
     assert jam["outcome"] == "jams", jam
     assert jam["final_depth_mm"] < 0.05 and jam["final_radial_mm"] > 1.9  # no self-centring
+
+
+def test_speed_guard_reads_material_speed_of_slides_and_rotational_dofs():
+    """Twist hinges (rad/s) count as the section's surface speed ω·r; vertex slides as they are (m/s)."""
+    import mujoco
+
+    be = MujocoBackend()
+    s = be.reset(InsertionCase("c", "aisi304", 4.0, 1, (0.0, 0.0, 0.0), (0.0, 0.0, -10.0, 0.0, 0.0), 0))
+    bm = be._built(s.key)
+    m = bm.model
+    twist = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "rod_twist_4")
+    bm.data.qvel[:] = 0.0
+    bm.data.qvel[m.jnt_dofadr[twist]] = 27.0  # rad/s, as measured in frictional contact
+    bm.data.qvel[bm.linear_dofs[5]] = 0.03
+    bm.data.qvel[bm.gripper_vadr : bm.gripper_vadr + 6] = 50.0  # the prescribed gripper is not the rod
+    assert bm.max_speed(2e-3) == pytest.approx(27.0 * 2e-3)
+    bm.data.qvel[bm.linear_dofs[-1]] = 6.0  # a vertex (or the end body) really moving at 6 m/s
+    assert bm.max_speed(2e-3) == pytest.approx(6.0)
+    assert be._failure(bm, 0.0, 4.0).startswith("mujoco: rod speed 6 m/s")
