@@ -77,8 +77,10 @@ class EndBody:
               pos="0 {0.5 * side:.9g} 0" zaxis="0 1 0" mass="0"/>
         {rims}
       </body>"""
-        eq = f"""<connect body1="rod_end" body2="{last}" anchor="0 0 0" solref="{self.solref:.9g} 1"/>
-    <connect body1="rod_end" body2="{previous}" anchor="0 {-self.edge_m:.9g} 0" solref="{self.solref:.9g} 1"/>"""
+        imp = 'solimp="0.9999 0.9999 0.001"'  # MuJoCo's default (0.9 0.95) lets the end hinge by degrees
+        eq = f"""<connect body1="rod_end" body2="{last}" anchor="0 0 0" solref="{self.solref:.9g} 1" {imp}/>
+    <connect body1="rod_end" body2="{previous}" anchor="0 {-self.edge_m:.9g} 0" solref="{self.solref:.9g} 1"
+             {imp}/>"""
         return body, eq
 
 

@@ -70,7 +70,10 @@ def test_wall_contact_agrees_with_mujoco(backend):
 
     case = InsertionCase("tilted", "aisi304", 4.0, 1, (0.0, 0.0, 0.0), (0.8, 0.3, -3.0, 2.0, -1.5), 0)
     out = {}
-    for b in (backend, MujocoBackend()):
+    # the round end, which both engines model alike here; a flat end's tilted entry differs between them
+    # (backends/mujoco/README.md)
+    task = _hemisphere_task()
+    for b in (ExudynBackend(task), MujocoBackend(task)):
         s = b.reset(case)
         for _ in range(12):
             s, info = b.step(s, np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]))
@@ -79,7 +82,7 @@ def test_wall_contact_agrees_with_mujoco(backend):
     (ge, fe), (gm, fm) = out["exudyn"], out["mujoco"]
     ne, nm = np.hypot(fe[0], fe[2]), np.hypot(fm[0], fm[2])
     assert ne == pytest.approx(nm, rel=0.03)
-    assert -fe[1] / ne == pytest.approx(backend.task.contact.mu_dynamic, rel=0.03)
+    assert -fe[1] / ne == pytest.approx(task.contact.mu_dynamic, rel=0.03)
     assert np.abs(ge[:2] - gm[:2]).max() < 0.02  # tip x, z (mm): measured 5 µm
 
 
@@ -115,12 +118,23 @@ def _stalled_contact_step():
     return state, d["action"], float(d["dt"])
 
 
+def _hemisphere_task():
+    from dataclasses import replace
+
+    from rodforesight.core.task import RodEndSpec, TaskSpec
+
+    t = TaskSpec()
+    return replace(t, rod=replace(t.rod, end=RodEndSpec(shape="hemisphere")))
+
+
 def test_a_control_modified_newton_cannot_solve_is_solved_by_full_newton():
+    """Recorded with a round end and friction regularised below 0.1 mm/s, where modified Newton stalls."""
     state, action, dt = _stalled_contact_step()
-    _, failed = ExudynBackend(full_newton_retry=False).step(state, action, dt)
+    task = _hemisphere_task()
+    _, failed = ExudynBackend(task, full_newton_retry=False, friction_velocity=1e-4).step(state, action, dt)
     assert not failed.converged
     assert "modified Newton at the minimum step" in failed.reason
-    new, info = ExudynBackend().step(state, action, dt)
+    new, info = ExudynBackend(task, friction_velocity=1e-4).step(state, action, dt)
     assert info.converged, info.reason
     assert info.extras["solver_attempts"] == 2
     assert np.all(np.isfinite(new.q)) and np.all(np.isfinite(new.v))
@@ -128,3 +142,10 @@ def test_a_control_modified_newton_cannot_solve_is_solved_by_full_newton():
     assert info.contact_count > 0
     assert 0.0 < info.extras["max_penetration_mm"] < 0.05
     assert np.allclose(new.gripper_position_mm, state.gripper_position_mm + action[:3])
+
+
+def test_the_default_friction_regularisation_solves_that_control_with_modified_newton():
+    state, action, dt = _stalled_contact_step()
+    new, info = ExudynBackend(_hemisphere_task()).step(state, action, dt)
+    assert info.converged and info.extras["solver_attempts"] == 1
+    assert info.contact_count > 0 and 0.0 < info.extras["max_penetration_mm"] < 0.05
