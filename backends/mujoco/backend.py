@@ -291,7 +291,7 @@ class MujocoBackend(RodBackend):
             return "hemisphere of the rod radius (the flex capsule's round end)"
         return (
             f"{end.shape}: flat end face, rim rounded {end.rim_radius_mm():g} mm (rigid end body over the last "
-            "rod radius, held on the last edge by two connects: core and side cylinders + 32 rim balls)"
+            "rod diameter, held on the last edge by two connects: core and side cylinders + 32 rim balls)"
         )
 
     @staticmethod

@@ -51,7 +51,9 @@ def test_flat_end_enters_at_03_mm_and_jams_at_2_mm_as_on_the_native_backend():
     assert enter["outcome"] == "enters", enter
     assert enter["min_geometric_gap_mm"] > 0.15  # the bore gap 0.5 − 0.3 = 0.2 mm, less the soft contact
     assert jam["outcome"] == "jams", jam
-    assert jam["final_depth_mm"] < 0.05 and jam["final_radial_mm"] > 1.9  # no self-centring
+    # in front of the face within the soft contact's penetration (0.076 mm at 2.8 kN), no self-centring
+    assert jam["final_depth_mm"] < jam["max_penetration_mm"] + 0.01 and jam["final_radial_mm"] > 1.9
+    assert jam["max_axial_force_n"] > 1000.0  # the end body is held rigidly on the last edge (native 2.6 kN)
 
 
 def test_speed_guard_reads_material_speed_of_slides_and_rotational_dofs():
