@@ -36,6 +36,7 @@ import numpy as np
 from rodforesight.core.geometry import g_from_tip
 from rodforesight.core.task import TaskSpec
 
+from .labelling import find_root
 from .observation import Observation, View
 from .options import build_options
 from .scene import HOLDER, HOLE, ROD
@@ -106,14 +107,6 @@ def _pixel_ray(r, c, fx, fy, cx, cy, R):
 
 
 @numba.njit(cache=True)
-def _find(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-@numba.njit(cache=True)
 def _components(labels):
     """4-connected components of the rod, hole and holder pixels, all classes in one pass.
 
@@ -129,9 +122,9 @@ def _components(labels):
             if lab != ROD and lab != HOLE and lab != HOLDER:
                 continue
             if c > 0 and labels[r, c - 1] == lab:
-                parent[i] = _find(parent, i - 1)
+                parent[i] = find_root(parent, i - 1)
             if r > 0 and labels[r - 1, c] == lab:
-                a, b = _find(parent, i - w), _find(parent, i)
+                a, b = find_root(parent, i - w), find_root(parent, i)
                 if a < b:
                     parent[b] = a
                 elif b < a:
@@ -146,7 +139,7 @@ def _components(labels):
             lab = labels[r, c]
             if lab != ROD and lab != HOLE and lab != HOLDER:
                 continue
-            root = _find(parent, r * w + c)
+            root = find_root(parent, r * w + c)
             k = index[root]
             if k < 0:
                 k = n

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .labelling import find_root
 from .observation import Frames, Observation, View
 from .options import build_options
 
@@ -83,14 +84,6 @@ def _take_neighbours(labels, idx, pick):
 
 
 @numba.njit(cache=True)
-def _find(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-@numba.njit(cache=True)
 def _components(labels):
     """4-connected components of every class 1..N_CLASSES-1 in one pass (union-find).
 
@@ -107,10 +100,10 @@ def _components(labels):
                 continue
             i = r * w + c
             if c > 0 and labels[r, c - 1] == k:
-                parent[i] = _find(parent, i - 1)
+                parent[i] = find_root(parent, i - 1)
             if r > 0 and labels[r - 1, c] == k:
-                a = _find(parent, i - w)
-                b = _find(parent, i)
+                a = find_root(parent, i - w)
+                b = find_root(parent, i)
                 if a != b:
                     if a < b:
                         parent[b] = a
@@ -123,7 +116,7 @@ def _components(labels):
             k = labels[r, c]
             if k <= 0 or k >= N_CLASSES:
                 continue
-            root = _find(parent, r * w + c)
+            root = find_root(parent, r * w + c)
             if local[root] == 0:
                 per_class[k] += 1
                 local[root] = per_class[k]
