@@ -42,8 +42,8 @@ class RodEndSpec:
     ``flat``: a flat end face (a disc of the rod radius at the distal section) whose rim is rounded with
     ``edge_radius_mm``. ``chamfer``: a flat face with a 45°-class chamfer of ``chamfer_length_mm``
     (axial length) and ``chamfer_angle_deg`` (from the rod axis). ``hemisphere``: a hemispherical end
-    of the rod radius centred on the distal section (the model before issue 10; it self-centres on the
-    hole's entry edge). The distal section (the rod's last node, at arc length ``length_mm``) is the end
+    of the rod radius centred on the distal section (it self-centres on the hole's entry edge). The
+    distal section (the rod's last node, at arc length ``length_mm``) is the end
     face for ``flat``/``chamfer`` and the hemisphere's centre for ``hemisphere``.
     """
 

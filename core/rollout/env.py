@@ -199,9 +199,12 @@ class InsertionEnv(gym.Env):
     # --- perception
     def _segment(self, frames: Any, elapsed: int) -> Any:
         """The segmenter's observation; one that takes ``elapsed`` is told the controls since its last one."""
-        if elapsed != 1 and "elapsed" in inspect.signature(self.segmenter.segment).parameters:
-            return self.segmenter.segment(frames, elapsed=elapsed)
-        return self.segmenter.segment(frames)
+        segment = self.segmenter.segment
+        if getattr(self, "_takes_elapsed", (None,))[0] is not self.segmenter:  # checked once per segmenter
+            self._takes_elapsed = (self.segmenter, "elapsed" in inspect.signature(segment).parameters)
+        if elapsed != 1 and self._takes_elapsed[1]:
+            return segment(frames, elapsed=elapsed)
+        return segment(frames)
 
     def _observe(self, elapsed: int = 1) -> dict[str, np.ndarray]:
         frames = self.renderer.render(self.geometry, self.case.hole_offset_mm)

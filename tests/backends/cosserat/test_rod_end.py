@@ -1,4 +1,4 @@
-"""The rod's distal end geometry (issue 10): flat end face with a rounded rim against the hemisphere.
+"""The rod's distal end geometry: flat end face with a rounded rim against the hemisphere.
 
 Analytic expectations (4 mm steel rod, hole 5 mm, edge radius 0.2 mm, pushed straight along the hole
 axis at a lateral offset o of its axis): for o below the radial clearance c = 0.5 mm the end face clears
