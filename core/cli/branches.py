@@ -13,6 +13,7 @@ import sys
 from rodforesight.core.cli.arguments import add_executor_args, executor_overrides, nonneg_int, out_dir, positive_int
 from rodforesight.core.data.branching import branch_set
 from rodforesight.core.evaluation.summary import errors_exit_code, errors_line
+from rodforesight.core.specs import parse_component
 
 
 def register(sub) -> None:
@@ -25,14 +26,22 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output folder (branches.zarr, summary.json)")
     p.add_argument("--limit", type=positive_int, help="only the first N demonstrations (in key order)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the policy's proposals")
+    p.add_argument("--world-model", metavar="NAME[:k=v,..]",
+                   help="branch at the states the predictive controller (the policy with this world model) reaches "
+                        "from each demonstration's case, failed episodes included, instead of the demonstration's")
+    p.add_argument("--selector", metavar="NAME[:k=v,..]", help="the controller's selector (default paper)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     """Branch every demonstration (resuming), then print the summary."""
+    if args.selector and not args.world_model:
+        raise ValueError("--selector chooses among a world model's predictions: it needs --world-model")
+    world_model = parse_component(args.world_model, "--world-model") if args.world_model else None
+    selector = parse_component(args.selector, "--selector") if args.selector else None
     summary, ran, errored = branch_set(args.data, out_dir(args.out), args.policy_type, args.policy, limit=args.limit,
-                                       seed=args.seed, executor=executor_overrides(args),
-                                       command="branches " + " ".join(sys.argv[2:]))
+                                       seed=args.seed, executor=executor_overrides(args), world_model=world_model,
+                                       selector=selector, command="branches " + " ".join(sys.argv[2:]))
     print(json.dumps({k: v for k, v in summary.items() if k != "counts"}, indent=1))
     line = errors_line(errored, ran, "demonstrations of this run", "their messages: attempts.jsonl")
     if line:

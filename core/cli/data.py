@@ -1,12 +1,14 @@
-"""``rodforesight data verify DIR [--repair]``: check a demonstration data set trajectory by trajectory."""
+"""``rodforesight data verify DIR [--repair]``: check a data set trajectory by trajectory;
+``rodforesight data merge DIR DIR... --out DIR``: one data set from several (e.g. branch rounds)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from rodforesight.core.data.resume import repair_collection, store_path
-from rodforesight.core.data.store import DemoStore
+from rodforesight.core.data.store import DemoStore, merge_stores
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,6 +21,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="drop the damaged trajectories, so the next collect collects them again")
     v.add_argument("--json", action="store_true", help="print JSON")
     v.set_defaults(func=run_verify)
+    m = actions.add_parser("merge", help="one data set holding every trajectory of several of the same kind")
+    m.add_argument("dirs", nargs="+", help="collect or branches output folders (or the stores)")
+    m.add_argument("--out", required=True, help="a new output folder (its store is named as the sources')")
+    m.set_defaults(func=run_merge)
+
+
+def run_merge(args: argparse.Namespace) -> int:
+    """Merge the stores and print what the new one holds."""
+    paths = [store_path(d) for d in args.dirs]
+    out = Path(args.out) / paths[0].name
+    if out.exists():
+        raise ValueError(f"--out {args.out!r} already holds {out.name}; merge into a new folder")
+    with merge_stores(paths, out) as store:
+        print(json.dumps({"store": str(out), "trajectories": store.n_trajectories, "samples": len(store),
+                          "sources": store.meta["sources"], "content_hash": store.content_hash()}, indent=1))
+    return 0
 
 
 def run_verify(args: argparse.Namespace) -> int:

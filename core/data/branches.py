@@ -80,6 +80,9 @@ class BranchJob:
     policy: dict  # the frozen policy as component data: {"type": ..., "options": {...}}
     expected: str  # sha256 of the stored trajectory's frames and actions: the replay must reproduce it
     seed: int = 0
+    #: a predictive controller ({"stage2", "world_model", "selector"} component data): run it from the
+    #: demonstration's case and branch at the states it reaches, instead of replaying the demonstration
+    controller: dict | None = None
 
 
 def sample_digest(frames: np.ndarray, actions: np.ndarray) -> str:
@@ -101,15 +104,22 @@ def _policy(component: dict) -> Any:
 
 
 def branch_job(job: BranchJob) -> dict[str, Any]:
-    """Replay the demonstration (bit-identical states), then at each sample roll out K policy chunks."""
+    """Replay the demonstration (bit-identical states), or run the job's controller from its case, then at
+    each sample roll out K policy chunks."""
     t0 = time.perf_counter()
-    demo = record_demo(CollectJob(job.index, job.case, job.config, job.val_cells))
     base = {"index": job.index, "case_id": job.case["id"]}
-    if demo.samples is None:
-        return {**base, "success": False, "failure": f"replay did not succeed: {demo.failure}"}
+    if job.controller is not None:
+        demo = record_demo(CollectJob(job.index, job.case, {**job.config, **job.controller}, job.val_cells),
+                           controller=True)
+        if demo.samples is None:
+            return {**base, "success": False, "failure": f"the controller reached no decision: {demo.failure}"}
+    else:
+        demo = record_demo(CollectJob(job.index, job.case, job.config, job.val_cells))
+        if demo.samples is None:
+            return {**base, "success": False, "failure": f"replay did not succeed: {demo.failure}"}
+        if sample_digest(demo.samples["frames"], demo.samples["actions"]) != job.expected:
+            return {**base, "success": False, "failure": "replay differs from the stored demonstration"}
     samples = demo.samples
-    if sample_digest(samples["frames"], samples["actions"]) != job.expected:
-        return {**base, "success": False, "failure": "replay differs from the stored demonstration"}
     task = demo.parts["task"]
     s2 = task.stage2
     backend = demo.parts["plant"].env.backend
@@ -118,7 +128,9 @@ def branch_job(job: BranchJob) -> dict[str, Any]:
     n = len(samples["g"])
     k, h = s2.proposals, s2.horizon
     out = {"actions": np.zeros((n, k, h, 6)), "future_g": np.zeros((n, k, h, 5)),
-           "action_valid": np.zeros((n, k, h), np.uint8), "contact_n": np.zeros((n, k, h)), "g": np.zeros((n, 5))}
+           "action_valid": np.zeros((n, k, h), np.uint8), "contact_n": np.zeros((n, k, h)), "g": np.zeros((n, 5)),
+           "estimate": np.full((n, 5), np.nan), "lever_mm": np.full(n, task.rod.length_mm - task.grasp.centre(
+               job.case["grasp"], task.rod))}
     nonconverged = 0
     for i, src in enumerate(samples["source"]):
         state = demo.plant.log[src][1].info["state"]
@@ -128,8 +140,13 @@ def branch_job(job: BranchJob) -> dict[str, Any]:
         out["actions"][i], out["future_g"][i] = chunks, roll.g[:, 1:]
         out["action_valid"][i], out["contact_n"][i], out["g"][i] = roll.valid, roll.contact_n, roll.g[0, 0]
         nonconverged += roll.nonconverged
+        seen = [f for _, f in demo.plant.log[: src + 1] if f.valid and f.estimate is not None]
+        if seen:  # what the controller's perception estimated at the latest frame it saw
+            out["estimate"][i] = seen[-1].estimate
     panels = {"frames": samples["frames"], **out, "phase": samples["phase"], "split": samples["split"],
               "step": samples["step"], "case_id": samples["case_id"], "traj_index": job.index,
-              "info": {"nonconverged_branches": int(nonconverged)}}
+              "info": {"nonconverged_branches": int(nonconverged),
+                       **({} if job.controller is None else {"controller_success": bool(demo.result.success),
+                                                            "controller_failure": demo.result.failure})}}
     return {**base, "success": True, "samples": panels, "branches": n * k, "branch_steps": n * k * h,
             "nonconverged_branches": int(nonconverged), "wall_s": round(time.perf_counter() - t0, 3)}

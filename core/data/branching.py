@@ -35,12 +35,15 @@ def open_demos(data: str | Path) -> DemoStore:
 
 
 def branch_set(data: str | Path, out: Path, policy_type: str, checkpoint: str, *, limit: int | None = None,
-               seed: int = 0, executor: list[str] | tuple[str, ...] = (),
-               command: str = "branches") -> tuple[dict[str, Any], int, int]:
+               seed: int = 0, executor: list[str] | tuple[str, ...] = (), world_model: dict | None = None,
+               selector: dict | None = None, command: str = "branches") -> tuple[dict[str, Any], int, int]:
     """Branch the first ``limit`` demonstrations of ``data`` (all by default; those already in the store are
     kept) with the frozen ``policy_type`` policy at ``checkpoint``; ``executor`` are ``--set``-style
-    assignments of where jobs run. Returns ``(summary, jobs run, jobs that ended in an error)``; the
-    summary is also written to ``out/summary.json`` and the store's meta."""
+    assignments of where jobs run. With ``world_model`` (component data; ``selector``: the paper's rule by
+    default) the branches start from the states the predictive controller (that policy, that world model)
+    reaches from each demonstration's case instead of the demonstration's own states, failed episodes
+    included. Returns ``(summary, jobs run, jobs that ended in an error)``; the summary is also written to
+    ``out/summary.json`` and the store's meta."""
     demos = open_demos(data)
     meta = demos.meta
     collected = meta.get("collect") or {}
@@ -53,15 +56,27 @@ def branch_set(data: str | Path, out: Path, policy_type: str, checkpoint: str, *
         apply_override(config, assignment)
     cfg = build(RunConfig, config)
     policy = {"type": policy_type, "options": {"checkpoint": str(checkpoint), "threads": 1}}
-    check_components(cfg, None, [("policies", policy, "stage2")])  # the replay's parts and the frozen policy
-    write_run_manifest(out, cfg, command, demos=demos.content_hash(), policy=policy)
+    controller = None
+    checks = [("policies", policy, "stage2")]
+    if world_model is not None:
+        controller = {"stage2": policy, "world_model": world_model,
+                      "selector": selector or {"type": "paper", "options": {}}}
+        checks += [("world_models", world_model, "world_model"), ("selectors", controller["selector"], "selector")]
+    check_components(cfg, None, checks)  # the replay's parts, the frozen policy, the controller's parts
+    write_run_manifest(out, cfg, command, demos=demos.content_hash(), policy=policy, controller=controller)
     s2 = cfg.task.stage2
-    store_meta = {"kind": "matched branches", "demos": demos.content_hash(), "policy": policy,
-                  "policy_weights": component_weights(get_registry(), "policies", policy),
+    reg = get_registry()
+    store_meta = {"kind": "matched branches" if controller is None else "matched branches at controller states",
+                  "demos": demos.content_hash(), "policy": policy,
+                  "policy_weights": component_weights(reg, "policies", policy),
+                  "controller": controller,
+                  "controller_weights": None if controller is None else component_weights(
+                      reg, "world_models", controller["world_model"]),
                   "config": cfg.to_dict(), "versions": versions(), "seed": seed}
     store = DemoStore.open_or_create(out / "branches.zarr", store_meta, tuple(demos.schema["frame_shape"]),
                                      history=s2.history, horizon=s2.horizon, candidates=s2.proposals,
-                                     match=("demos", "policy", "policy_weights", "seed"))
+                                     match=("demos", "policy", "policy_weights", "seed", "controller",
+                                            "controller_weights"))
     held = val_cells(cfg.cases, cfg.seed)
     records = sorted(demos.records, key=lambda r: r.key)[:limit]
     jobs = []
@@ -71,7 +86,7 @@ def branch_set(data: str | Path, out: Path, policy_type: str, checkpoint: str, *
         t = demos.trajectory(rec.key)
         case = demo_case(rec.traj_index, cfg.cases, cfg.seed, diameters).to_dict()
         jobs.append((rec.key, BranchJob(rec.traj_index, case, cfg.to_dict(), held, policy,
-                                        sample_digest(t["frames"], t["actions"]), seed)))
+                                        sample_digest(t["frames"], t["actions"]), seed, controller)))
     key_of = {job.index: key for key, job in jobs}
     t0 = time.perf_counter()
     failures, errored, run_steps = [], 0, 0

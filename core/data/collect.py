@@ -184,9 +184,13 @@ class Demonstration:
     failure: str | None
 
 
-def record_demo(job: CollectJob) -> Demonstration:
+def record_demo(job: CollectJob, controller: bool = False) -> Demonstration:
     """Run one demonstration episode and cut its samples; deterministic in the job (a replay of the same
-    job visits the same committed states, which matched branches rely on)."""
+    job visits the same committed states, which matched branches rely on).
+
+    ``controller``: the configured Stage 2 runs as a predictive controller (with its world model and
+    selector) and the samples of an episode it fails are kept too: the states a controller reaches,
+    for training where it is used."""
     cfg = build(RunConfig, job.config)
     case = InsertionCase.from_dict(job.case)
     c = components(cfg, case.diameter_mm)
@@ -196,9 +200,9 @@ def record_demo(job: CollectJob) -> Demonstration:
     if is_full_task(c["stage2"]):
         result = run_full_task(plant, case, task, c["stage2"], seed=case.seed, lever_mm=lever)
     else:
-        result = run_episode(plant, case, task, c["stage1"], c["stage2"], None, seed=case.seed, lever_mm=lever,
-                             selector=c["selector"])
-    if not result.success:
+        result = run_episode(plant, case, task, c["stage1"], c["stage2"], c["world_model"] if controller else None,
+                             seed=case.seed, lever_mm=lever, selector=c["selector"])
+    if not result.success and not (controller and plant.log):
         return Demonstration(result, plant, c, None, result.failure)
     s2 = task.stage2
     labels = getattr(c["stage2"], "label_chunks", None)

@@ -59,9 +59,12 @@ def is_infrastructure_error(record: dict[str, Any]) -> bool:
 
 
 def store_path(folder: str | Path) -> Path:
-    """The store of a collection folder (``DIR/demos.zarr``), or ``DIR`` itself when it is a store."""
+    """The store of a collection or branches folder (``DIR/demos.zarr``, ``DIR/branches.zarr``), or ``DIR``
+    itself when it is a store."""
     folder = Path(folder)
-    return folder if (folder / "zarr.json").exists() else folder / "demos.zarr"
+    if (folder / "zarr.json").exists():
+        return folder
+    return folder / "branches.zarr" if (folder / "branches.zarr").exists() else folder / "demos.zarr"
 
 
 def check_store(store: DemoStore) -> None:

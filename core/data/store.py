@@ -87,13 +87,19 @@ _BASE_COLUMNS: dict[str, tuple[str, Any]] = {
     "split": ("uint8", lambda s: ()),
     "step": ("int32", lambda s: ()),
 }
-_BRANCH_COLUMNS: dict[str, tuple[str, Any]] = {"contact_n": ("float32", lambda s: (*_lead(s), s["horizon"]))}
+#: branch panels also keep what a non-privileged model knows of the source: the perception estimate of the
+#: latest valid frame (NaN when there was none) and the grasp lever (tip to grasp centre, mm; NaN: unknown)
+_BRANCH_COLUMNS: dict[str, tuple[str, Any]] = {"contact_n": ("float32", lambda s: (*_lead(s), s["horizon"])),
+                                               "estimate": ("float32", lambda s: (GEOMETRY_DIM,)),
+                                               "lever_mm": ("float32", lambda s: ())}
 _TRAJ_COLUMN: dict[str, tuple[str, Any]] = {"traj": ("int32", lambda s: ())}
 
 
 def columns(schema: Mapping[str, Any]) -> dict[str, tuple[str, Any]]:
     """The row columns (dtype, trailing shape of the schema) of a store with this schema."""
-    extra = _BRANCH_COLUMNS if int(schema.get("candidates", 1)) > 1 else {}
+    extra: dict[str, tuple[str, Any]] = {}
+    if int(schema.get("candidates", 1)) > 1:  # a branch store names its extra columns (contact_n alone: older)
+        extra = {c: _BRANCH_COLUMNS[c] for c in schema.get("branch_columns", ("contact_n",))}
     return {**_BASE_COLUMNS, **extra, **_TRAJ_COLUMN}
 
 
@@ -299,6 +305,7 @@ class DemoStore:
         }
         if candidates > 1:
             schema["candidates"] = candidates
+            schema["branch_columns"] = list(_BRANCH_COLUMNS)
         shape_schema = {**schema, "frame_shape": frame_shape}
         group = zarr.open_group(
             str(path),
@@ -502,6 +509,10 @@ class DemoStore:
             rows["contact_n"] = (np.zeros((n, *self._cols["contact_n"][1](s)), dtype=np.float32)
                                  if samples.get("contact_n") is None
                                  else shaped("contact_n", samples["contact_n"]).astype(np.float32))
+        for name in ("estimate", "lever_mm"):
+            if name in self._cols:
+                rows[name] = (np.full((n, *self._cols[name][1](s)), np.nan, dtype=np.float32)
+                              if samples.get(name) is None else shaped(name, samples[name]).astype(np.float32))
         if samples.get("action_valid") is None:
             rows["action_valid"] = np.ones((n, *self._cols["action_valid"][1](s)), dtype=np.uint8)
         else:
@@ -773,6 +784,39 @@ def drop_trajectories(path: str | Path, keys: Iterable[str]) -> list[str]:
         tmp.rename(path)
     shutil.rmtree(stale)
     return dropped
+
+
+def merge_stores(sources: Iterable[str | Path], path: str | Path) -> DemoStore:
+    """A new store at ``path`` holding every trajectory of ``sources`` (same kind and shapes), e.g. expert
+    branches aggregated with branches at a controller's states. Keys become ``s<j>/<key>`` (source j), the
+    meta keeps the first source's config and names every source with its content hash. Returned open for
+    reading."""
+    srcs = [DemoStore.open(p) for p in sources]
+    try:
+        if len(srcs) < 2:
+            raise DemoStoreError(f"merging needs at least 2 stores, got {len(srcs)}")
+        shape = ("frame_shape", "history", "horizon", "candidates", "branch_columns")
+        first = srcs[0].schema
+        for st in srcs[1:]:
+            diff = [k for k in shape if st.schema.get(k) != first.get(k)]
+            if diff:
+                raise DemoStoreError(f"{str(st.path)!r} cannot be merged with {str(srcs[0].path)!r}: its {diff[0]} "
+                                     f"is {st.schema.get(diff[0])!r}, not {first.get(diff[0])!r}")
+        meta = {**{k: v for k, v in srcs[0].meta.items() if k in ("config", "versions", "policy", "policy_weights")},
+                "kind": "merged", "sources": [{"path": str(st.path), "kind": st.meta.get("kind"),
+                                               "content_hash": st.content_hash(),
+                                               "controller": st.meta.get("controller")} for st in srcs]}
+        with DemoStore.create(path, meta, first["frame_shape"], history=first["history"], horizon=first["horizon"],
+                              chunk_rows=int(first["chunk_rows"]), candidates=int(first.get("candidates", 1))) as new:
+            for j, st in enumerate(srcs):
+                for rec in st.records:
+                    samples = st.trajectory(rec.key)
+                    samples.pop("key")
+                    new.append_trajectory(f"s{j}/{rec.key}", samples, if_exists="error", inputs=rec.inputs)
+    finally:
+        for st in srcs:
+            st.close()
+    return DemoStore.open(path)
 
 
 def _code(name: str, value: str | int, names: tuple[str, ...]) -> int:

@@ -20,10 +20,10 @@ chunk, rolled out on the physics from the same committed state. Every requested 
   world model" baseline always takes candidate 0. Rates are given on all eligible panels and on the
   *diverse* ones, whose proposals differ by more than :data:`DIVERSE_MIN` (see :func:`action_diversity`).
 
-The store holds no perception estimate. The references ``static`` and ``rigid-lever`` need one
-(``frame.estimate``), so every panel's latest frame carries the TRUE source geometry as its estimate;
-this favours any model that reads the estimate over one that sees only the frames (the GRU), and the
-report says so.
+Every panel's latest frame carries the perception estimate the controller had there (``frame.estimate``),
+which ``static``, ``rigid-lever`` and the ``anchored`` model start from. A store without that column
+(branched before it existed) gives the TRUE source geometry instead, which favours any model that reads
+the estimate over one that sees only the frames (the GRU); the report says which.
 """
 
 from __future__ import annotations
@@ -57,9 +57,11 @@ from rodforesight.core.task import ActionBounds, Stage2Spec, TaskSpec
 DIVERSE_MIN = 0.10
 DEFAULT_MODELS = ("static", "rigid-lever", "gru")
 BASELINE = "none (candidate 0)"
-ESTIMATE_NOTE = ("The branch store holds no perception estimate: every panel's latest frame carries the TRUE "
-                 "source geometry as frame.estimate, which the references static and rigid-lever start from. "
-                 "This favours them over a model that sees only the frames (gru).")
+ESTIMATE_NOTE = ("Every panel's latest frame carries the perception estimate the controller had there as "
+                 "frame.estimate, which static, rigid-lever and anchored start from.")
+TRUE_SOURCE_NOTE = ("The branch store holds no perception estimate: every panel's latest frame carries the TRUE "
+                    "source geometry as frame.estimate, which the references static and rigid-lever start from. "
+                    "This favours them over a model that sees only the frames (gru).")
 OUTCOME_FORMULA = ("outcome(c) = tilt_true(c, execute) / success_tilt_deg + radial_true(c, execute) / "
                    "success_radial_mm; regret = outcome(selected) - outcome(oracle), oracle = select_chunk on "
                    "the true geometry; regret_to_best = outcome(selected) - min_c outcome(c)")
@@ -121,6 +123,7 @@ class BranchPanels:
     material: np.ndarray  # object [N] ("unknown" when it cannot be recovered)
     lever_mm: np.ndarray  # [N] grasp lever (tip to grasp centre), NaN when unknown
     diameter_mm: np.ndarray  # [N], NaN when unknown
+    estimate: np.ndarray | None = None  # [N, 5] the perception estimate at the source (None: not stored)
 
     def __len__(self) -> int:
         return len(self.g)
@@ -137,11 +140,18 @@ class BranchPanels:
         return self.valid[:, :, :steps].all(axis=-1)
 
     def frames_of(self, i: int) -> list[Frame]:
-        """Panel ``i``'s history as ``branch_job`` builds it; the latest frame has the TRUE source geometry
-        as its estimate (the store holds no perception estimate)."""
+        """Panel ``i``'s history as ``branch_job`` builds it; the latest frame carries the stored perception
+        estimate, or the TRUE source geometry where the store holds none."""
         frames = [Frame({"side": f[0], "wrist": f[1]}, True) for f in self.frames[i]]
-        frames[-1].estimate = np.asarray(self.g[i], dtype=float).copy()
+        est = None if self.estimate is None else self.estimate[i]
+        src = est if est is not None and np.isfinite(est).all() else self.g[i]
+        frames[-1].estimate = np.asarray(src, dtype=float).copy()
         return frames
+
+    @property
+    def has_estimates(self) -> bool:
+        """Whether every panel carries a stored perception estimate."""
+        return self.estimate is not None and bool(np.isfinite(self.estimate).all())
 
 
 @dataclass
@@ -266,7 +276,12 @@ def load_branches(path: str | Path, split: str | None = "val", limit: int | None
             material=np.array([x[0] for x in f], dtype=object),
             lever_mm=np.array([x[1] for x in f], dtype=float),
             diameter_mm=np.array([x[2] for x in f], dtype=float),
+            estimate=view.column("estimate").astype(float) if "estimate" in store.schema.get(
+                "branch_columns", ()) else None,
         )
+        if "lever_mm" in store.schema.get("branch_columns", ()):
+            stored = view.column("lever_mm").astype(float)
+            panels.lever_mm = np.where(np.isfinite(stored), stored, panels.lever_mm)
         keep = {k2: meta[k2] for k2 in ("kind", "demos", "policy", "seed") if k2 in meta}
         if isinstance(meta.get("summary"), dict) and "content_hash" in meta["summary"]:
             keep["content_hash"] = meta["summary"]["content_hash"]
@@ -497,7 +512,7 @@ def diagnose_world_models(branches: str | Path, models: Sequence[ModelSpec], out
                    "tolerances": {"radial_mm": s2.success_radial_mm, "tilt_deg": s2.success_tilt_deg},
                    "diverse_min": DIVERSE_MIN},
         "versions": versions(),
-        "notes": [ESTIMATE_NOTE, *bs.notes],
+        "notes": [ESTIMATE_NOTE if p.has_estimates else TRUE_SOURCE_NOTE, *bs.notes],
         "outcome": OUTCOME_FORMULA,
         "panels": {"by_material": {m: int((p.material == m).sum()) for m in sorted(set(p.material))},
                    "by_phase": {name: int((p.phase == j).sum()) for j, name in enumerate(PHASES)},

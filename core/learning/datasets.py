@@ -19,7 +19,7 @@ from rodforesight.core.data.store import DemoView
 FIELDS = ("frames", "actions", "phase", "action_valid")
 _DTYPES = {"frames": torch.uint8, "actions": torch.float32, "phase": torch.int64, "action_valid": torch.uint8,
            "g": torch.float32, "future_g": torch.float32, "step": torch.int64, "split": torch.int64,
-           "contact_n": torch.float32}
+           "contact_n": torch.float32, "estimate": torch.float32, "lever_mm": torch.float32}
 
 
 class DemoDataset(Dataset):

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rodforesight.core.data.store import PHASES, DemoStore, DemoStoreError, drop_trajectories
+from rodforesight.core.data.store import PHASES, DemoStore, DemoStoreError, drop_trajectories, merge_stores
 
 FRAME = (32, 40)
 N_STEPS = 7
@@ -397,3 +397,42 @@ def test_a_branch_store_holds_k_candidates_per_row_and_hashes_them(tmp_path):
     row = again.view()[0]
     assert row["actions"].shape == (8, 16, 6) and row["contact_n"].shape == (8, 16)
     assert not again.damaged()
+
+
+def _branch_store(path: Path, seed: int, n: int, kind: str) -> DemoStore:
+    rng = np.random.default_rng(seed)
+    store = DemoStore.create(path, {"kind": kind, "config": {"seed": seed}}, frame_shape=FRAME, candidates=2)
+    for t in range(2):
+        store.append_trajectory(f"t{t}", {
+            "frames": rng.integers(0, 5, (n, 2, 2, *FRAME), dtype=np.uint8),
+            "actions": rng.normal(size=(n, 2, 16, 6)), "g": rng.normal(size=(n, 5)),
+            "future_g": rng.normal(size=(n, 2, 16, 5)), "estimate": rng.normal(size=(n, 5)),
+            "lever_mm": np.full(n, 70.0 + t), "phase": 1, "split": "train" if t else "val",
+            "case_id": f"c{t}", "traj_index": t})
+    return store
+
+
+def test_branch_panels_keep_the_estimate_and_lever_and_merged_stores_keep_every_trajectory(tmp_path):
+    with _branch_store(tmp_path / "a.zarr", 0, 3, "matched branches") as a:
+        est_a = a.view().load().column("estimate")
+    with _branch_store(tmp_path / "b.zarr", 1, 2, "matched branches at controller states"):
+        pass
+    # a store without the estimate column (no value given) reads NaN there
+    with DemoStore.create(tmp_path / "c.zarr", {}, frame_shape=FRAME, candidates=2) as c:
+        c.append_trajectory("t0", {"frames": np.zeros((1, 2, 2, *FRAME), np.uint8), "actions": np.zeros((1, 2, 16, 6)),
+                                   "g": np.zeros((1, 5)), "phase": 0, "split": "train", "case_id": "c",
+                                   "traj_index": 0})
+        assert np.isnan(c.view()[0]["estimate"]).all()
+    with merge_stores([tmp_path / "a.zarr", tmp_path / "b.zarr"], tmp_path / "m.zarr") as m:
+        assert m.n_trajectories == 4 and len(m) == 2 * 3 + 2 * 2
+        assert sorted(m.keys()) == ["s0/t0", "s0/t1", "s1/t0", "s1/t1"]
+        assert [s["kind"] for s in m.meta["sources"]] == ["matched branches", "matched branches at controller states"]
+        assert m.meta["config"] == {"seed": 0} and not m.damaged()
+        assert np.array_equal(m.trajectory("s0/t0")["estimate"], est_a[:3])
+        assert np.allclose(m.view(split="train").load().column("lever_mm"), 71.0)
+    with DemoStore.create(tmp_path / "d.zarr", {}, frame_shape=FRAME) as d:
+        d.append_trajectory("t0", {"frames": np.zeros((1, 2, 2, *FRAME), np.uint8), "actions": np.zeros((1, 16, 6)),
+                                   "g": np.zeros((1, 5)), "phase": 0, "split": "train", "case_id": "c",
+                                   "traj_index": 0})
+    with pytest.raises(DemoStoreError, match="cannot be merged"):
+        merge_stores([tmp_path / "a.zarr", tmp_path / "d.zarr"], tmp_path / "m2.zarr")
