@@ -14,6 +14,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from .cases import InsertionCase
 from .geometry import Geometry
 from .materials import Material
@@ -113,13 +115,13 @@ class StaticsProblem:
 
     def __post_init__(self) -> None:
         if not (0 <= self.clamp_mm < self.length_mm):
-            raise ValueError(f"clamp_mm={self.clamp_mm} must lie in [0, length_mm={self.length_mm})")
+            raise UserError(f"clamp_mm={self.clamp_mm} must lie in [0, length_mm={self.length_mm})")
         if self.elements < 1 or self.load_steps < 1:
-            raise ValueError("elements and load_steps must be >= 1")
+            raise UserError("elements and load_steps must be >= 1")
         for name in ("tip_force_n", "tip_moment_nm"):
             v = getattr(self, name)
             if len(v) != 3 or not all(np.isfinite(v)):
-                raise ValueError(f"{name}={v!r} must be three finite numbers")
+                raise UserError(f"{name}={v!r} must be three finite numbers")
 
     @property
     def free_length_mm(self) -> float:
@@ -161,7 +163,7 @@ def nonfinite_action(action: Any) -> str | None:
     ``"non-finite action [...]"``. A wrong shape is a caller error: ``ValueError``."""
     a = np.asarray(action, dtype=float)
     if a.shape != (6,):
-        raise ValueError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
+        raise UserError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
     return None if np.all(np.isfinite(a)) else f"{NONFINITE_ACTION} {a.tolist()}"
 
 
@@ -211,7 +213,7 @@ class RodBackend(ABC):
         """Step several independent states (e.g. the matched branches of one decision)."""
         actions = np.asarray(actions, dtype=float)
         if len(states) != len(actions):
-            raise ValueError(f"{len(states)} states but {len(actions)} actions")
+            raise UserError(f"{len(states)} states but {len(actions)} actions")
         return [self.step(s, a, dt) for s, a in zip(states, actions, strict=True)]
 
     def statics(self, problem: StaticsProblem) -> StaticsResult:

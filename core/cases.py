@@ -18,12 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from .materials import known_materials
 
 INITIAL_KEYS = ("x_mm", "z_mm", "d_mm", "theta_x_deg", "theta_z_deg")
 
 
-class CaseFileError(ValueError):
+class CaseFileError(UserError):
     """A case file or case entry that does not match the schema; the message names case and field."""
 
 
@@ -175,22 +177,22 @@ class CaseRanges:
         _finite("xz_mm", self.xz_mm, 0.0)
         _finite("tilt_deg", self.tilt_deg, 0.0)
         if self.tilt_deg >= 80:
-            raise ValueError(f"tilt_deg={self.tilt_deg} must be < 80 degrees")
+            raise UserError(f"tilt_deg={self.tilt_deg} must be < 80 degrees")
         lo, hi = self.d_mm
         _finite("d_mm[0]", lo)
         _finite("d_mm[1]", hi)
         if not lo <= hi < 0:
-            raise ValueError(f"d_mm={list(self.d_mm)} must be [low, high] with low <= high < 0 (outside the hole)")
+            raise UserError(f"d_mm={list(self.d_mm)} must be [low, high] with low <= high < 0 (outside the hole)")
 
 
 def _finite(name: str, value: float, low: float | None = None, positive: bool = False) -> None:
     """Range check of one numeric setting; ValueError naming it."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ValueError(f"{name}={value!r} must be a finite number")
+        raise UserError(f"{name}={value!r} must be a finite number")
     if positive and value <= 0:
-        raise ValueError(f"{name}={value!r} must be > 0")
+        raise UserError(f"{name}={value!r} must be > 0")
     if low is not None and value < low:
-        raise ValueError(f"{name}={value!r} must be >= {low:g}")
+        raise UserError(f"{name}={value!r} must be >= {low:g}")
 
 
 @dataclass(frozen=True)
@@ -210,14 +212,14 @@ class CaseSetSpec:
         for name in ("grid_x_mm", "grid_y_mm", "grid_z_mm"):
             values = getattr(self, name)
             if not values:
-                raise ValueError(f"{name}=[] must list at least one hole position")
+                raise UserError(f"{name}=[] must list at least one hole position")
             for i, v in enumerate(values):
                 _finite(f"{name}[{i}]", v)
         for i, v in enumerate(self.generalisation_offset_mm):
             _finite(f"generalisation_offset_mm[{i}]", v, positive=True)
         _finite("unseen_min_distance_mm", self.unseen_min_distance_mm, 0.0)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed={self.seed!r} must be an integer >= 0")
+            raise UserError(f"seed={self.seed!r} must be an integer >= 0")
 
     @property
     def grid(self) -> list[tuple[float, float, float]]:

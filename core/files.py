@@ -14,6 +14,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from rodforesight.core.errors import UserError
+
 __all__ = [
     "MAX_BYTES",
     "MAX_DEPTH",
@@ -29,7 +31,7 @@ MAX_BYTES = 256 * 1024 * 1024  # 256 MiB: far above any case, config or action f
 MAX_DEPTH = 64  # JSON nesting: case files nest 3 deep, configs 4
 
 
-class FileCheckError(ValueError):
+class FileCheckError(UserError):
     """A file argument that cannot be used; the message is one line naming the file."""
 
 

@@ -16,10 +16,12 @@ from typing import Any
 
 import pluggy
 
+from rodforesight.core.errors import UserError
+
 PROJECT = "rodforesight"
 #: The plugin API this RodForesight provides (``MAJOR.MINOR``): :mod:`rodforesight.sdk`, these hooks and
 #: ``rodforesight.testing``. A plugin built for ``M.m`` works with any ``M.n`` where ``n >= m``.
-API_VERSION = "1.0"
+API_VERSION = "1.1"
 hookspec = pluggy.HookspecMarker(PROJECT)
 hookimpl = pluggy.HookimplMarker(PROJECT)
 
@@ -53,16 +55,16 @@ class PluginSpec:
 
     def __post_init__(self) -> None:
         if not self.name or ":" not in self.target:
-            raise ValueError(f"PluginSpec needs a name and a 'module:attribute' target, got {self!r}")
+            raise UserError(f"PluginSpec needs a name and a 'module:attribute' target, got {self!r}")
         if ":" in self.name:
-            raise ValueError(f"PluginSpec name {self.name!r} must not contain ':' (it qualifies a distribution)")
+            raise UserError(f"PluginSpec name {self.name!r} must not contain ':' (it qualifies a distribution)")
         if self.options is not None and ":" not in self.options:
-            raise ValueError(f"PluginSpec {self.name!r}: options={self.options!r} must be 'module:attribute'")
+            raise UserError(f"PluginSpec {self.name!r}: options={self.options!r} must be 'module:attribute'")
         bad = [r for r in self.roles if r not in ROLES]
         if bad:
-            raise ValueError(f"PluginSpec {self.name!r}: role {bad[0]!r} is unknown; allowed: {', '.join(ROLES)}")
+            raise UserError(f"PluginSpec {self.name!r}: role {bad[0]!r} is unknown; allowed: {', '.join(ROLES)}")
         if self.api is not None and _version(self.api) is None:
-            raise ValueError(f"PluginSpec {self.name!r}: api={self.api!r} must be 'MAJOR.MINOR', e.g. {API_VERSION!r}")
+            raise UserError(f"PluginSpec {self.name!r}: api={self.api!r} must be 'MAJOR.MINOR', e.g. {API_VERSION!r}")
 
     @property
     def roles(self) -> tuple[str, ...]:

@@ -32,6 +32,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from rodforesight.core.errors import UserError
+
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: Plausible ranges (SI) of user-defined materials that catch unit slips, e.g. a modulus written in GPa.
 RANGES = {"young": (1e6, 2e12, "Pa"), "density": (1.0, 25000.0, "kg/m^3"), "yield_stress": (1e3, 2e10, "Pa")}
@@ -52,23 +54,23 @@ class Material:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not NAME_PATTERN.match(self.name):
-            raise ValueError(f"Material name={self.name!r} must be letters, digits, '_', '.' or '-'")
+            raise UserError(f"Material name={self.name!r} must be letters, digits, '_', '.' or '-'")
         for name in ("young", "poisson", "density", "yield_stress", "hardening_modulus"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-                raise ValueError(f"Material {self.name!r}: {name}={value!r} must be a finite number")
+                raise UserError(f"Material {self.name!r}: {name}={value!r} must be a finite number")
         for name in ("young", "density", "yield_stress"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"Material {self.name!r}: {name}={getattr(self, name)!r} must be positive and finite")
+                raise UserError(f"Material {self.name!r}: {name}={getattr(self, name)!r} must be positive and finite")
         if not (-1.0 < self.poisson < 0.5):
-            raise ValueError(f"Material {self.name!r}: poisson={self.poisson!r} must lie in (-1, 0.5)")
+            raise UserError(f"Material {self.name!r}: poisson={self.poisson!r} must lie in (-1, 0.5)")
         if self.hardening_modulus < 0:
-            raise ValueError(
+            raise UserError(
                 f"Material {self.name!r}: hardening_modulus={self.hardening_modulus!r} must be >= 0"
             )
         for name in ("role", "source"):
             if not isinstance(getattr(self, name), str):
-                raise ValueError(f"Material {self.name!r}: {name}={getattr(self, name)!r} must be a string")
+                raise UserError(f"Material {self.name!r}: {name}={getattr(self, name)!r} must be a string")
 
     @property
     def shear_modulus(self) -> float:
@@ -126,31 +128,31 @@ REQUIRED_FIELDS = ("young", "poisson", "density", "yield_stress", "hardening_mod
 def material_from_dict(name: Any, raw: Any, where: str = "materials") -> Material:
     """A :class:`Material` from one plain table of a materials file; errors name the material and the field."""
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
-        raise ValueError(f"{where}: material name {name!r} must be letters, digits, '_', '.' or '-'")
+        raise UserError(f"{where}: material name {name!r} must be letters, digits, '_', '.' or '-'")
     if not isinstance(raw, dict):
-        raise ValueError(f"{where}: material {name!r} must be a table of {', '.join(REQUIRED_FIELDS)}")
+        raise UserError(f"{where}: material {name!r} must be a table of {', '.join(REQUIRED_FIELDS)}")
     data = dict(raw)
     if data.pop("name", name) != name:
-        raise ValueError(f"{where}: material {name!r} has name={raw['name']!r}; drop it or make it equal")
+        raise UserError(f"{where}: material {name!r} has name={raw['name']!r}; drop it or make it equal")
     unknown = sorted(set(data) - set(MATERIAL_FIELDS))
     if unknown:
-        raise ValueError(f"{where}: material {name!r}: field {unknown[0]!r} is unknown; "
+        raise UserError(f"{where}: material {name!r}: field {unknown[0]!r} is unknown; "
                          f"allowed: {', '.join(MATERIAL_FIELDS)}")
     missing = [f for f in REQUIRED_FIELDS if f not in data]
     if missing:
-        raise ValueError(f"{where}: material {name!r}: missing required field {missing[0]!r} (SI units)")
+        raise UserError(f"{where}: material {name!r}: missing required field {missing[0]!r} (SI units)")
     data.setdefault("role", "custom")
     try:
         mat = Material(name, **data)
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        raise UserError(f"{where}: {exc}") from None
     for f, (lo, hi, unit) in RANGES.items():
         value = getattr(mat, f)
         if not lo <= value <= hi:
-            raise ValueError(f"{where}: material {name!r}: {f}={value!r} must lie in [{lo:g}, {hi:g}] {unit} "
+            raise UserError(f"{where}: material {name!r}: {f}={value!r} must lie in [{lo:g}, {hi:g}] {unit} "
                              f"(SI units, e.g. 200 GPa = 200e9)")
     if mat.yield_stress >= mat.young:
-        raise ValueError(f"{where}: material {name!r}: yield_stress={mat.yield_stress!r} must be below "
+        raise UserError(f"{where}: material {name!r}: yield_stress={mat.yield_stress!r} must be below "
                          f"young={mat.young!r} (a yield strain below 1)")
     return mat
 
@@ -158,11 +160,11 @@ def material_from_dict(name: Any, raw: Any, where: str = "materials") -> Materia
 def materials_from_obj(doc: Any, source: str = "materials") -> list[Material]:
     """Validate a parsed materials document ``{"materials": {name: {field: value}}}``."""
     if not isinstance(doc, dict) or not isinstance(doc.get("materials"), dict):
-        raise ValueError(f"{source}: top level must have a table 'materials' of materials by name")
+        raise UserError(f"{source}: top level must have a table 'materials' of materials by name")
     mats = [material_from_dict(n, raw, source) for n, raw in doc["materials"].items()]
     for m in mats:
         if m.name in MATERIALS and m != MATERIALS[m.name]:
-            raise ValueError(f"{source}: material {m.name!r} is built in; choose another name")
+            raise UserError(f"{source}: material {m.name!r} is built in; choose another name")
     return mats
 
 
@@ -171,17 +173,17 @@ def read_materials_file(path: str | Path) -> dict[str, dict[str, Any]]:
     p = Path(path)
     where = f"materials file {str(p)!r}"
     if not p.exists():
-        raise ValueError(f"{where} does not exist")
+        raise UserError(f"{where} does not exist")
     if not p.is_file():
-        raise ValueError(f"{where} is not a file")
+        raise UserError(f"{where} is not a file")
     try:
         text = p.read_text()
         doc = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError, RecursionError) as exc:
         kind = "JSON" if p.suffix.lower() == ".json" else "TOML"
-        raise ValueError(f"{where} is not valid {kind}: {exc}") from None
+        raise UserError(f"{where} is not valid {kind}: {exc}") from None
     except OSError as exc:
-        raise ValueError(f"{where} cannot be read: {exc}") from None
+        raise UserError(f"{where} cannot be read: {exc}") from None
     mats = materials_from_obj(doc, where)
     return {m.name: {f: getattr(m, f) for f in MATERIAL_FIELDS} for m in mats}
 
@@ -190,11 +192,11 @@ def register_materials(materials: list[Material]) -> None:
     """Make materials known to this process (a case may then name them); built-in names are refused."""
     for m in materials:
         if not isinstance(m, Material):
-            raise ValueError(f"{m!r} is not a Material")
+            raise UserError(f"{m!r} is not a Material")
         if m.name in MATERIALS:
             if m == MATERIALS[m.name]:
                 continue
-            raise ValueError(f"material {m.name!r} is built in; choose another name")
+            raise UserError(f"material {m.name!r} is built in; choose another name")
         _REGISTERED[m.name] = m
 
 
@@ -225,4 +227,4 @@ def get_material(name: str) -> Material:
     try:
         return known[name]
     except KeyError:
-        raise ValueError(f"material={name!r} is unknown; allowed: {', '.join(known)}") from None
+        raise UserError(f"material={name!r} is unknown; allowed: {', '.join(known)}") from None

@@ -16,6 +16,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from .geometry import radial_error, tilt_error
 
 
@@ -166,7 +168,7 @@ class PaperSelectorOptions:
 
     def __post_init__(self) -> None:
         if not self.tol >= 0:
-            raise ValueError(f"tol={self.tol!r} must be >= 0 (predicted errors within tol tie)")
+            raise UserError(f"tol={self.tol!r} must be >= 0 (predicted errors within tol tie)")
 
 
 class PaperSelector:

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from .geometry import radial_error, tilt_error
 from .task import Stage1Spec, Stage2Spec, TaskSpec
 
@@ -230,4 +232,4 @@ def rules_for(task: TaskSpec, stage: int) -> Stage1Rules | Stage2Rules:
         return Stage1Rules(task.stage1)
     if stage == 2:
         return Stage2Rules(task.stage2)
-    raise ValueError(f"stage={stage!r} is not allowed; allowed: 1, 2")
+    raise UserError(f"stage={stage!r} is not allowed; allowed: 1, 2")

@@ -14,6 +14,8 @@ import tomllib
 from collections.abc import Iterable
 from typing import Any
 
+from rodforesight.core.errors import UserError
+
 
 def parse_value(text: str) -> Any:
     """A value as a TOML literal, else as JSON, else the text as a string."""
@@ -34,7 +36,7 @@ def parse_assignments(pairs: Iterable[str], where: str) -> dict[str, Any]:
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"{where} {pair!r} must look like key=value")
+            raise UserError(f"{where} {pair!r} must look like key=value")
         out[key.strip()] = parse_value(value.strip())
     return out
 
@@ -50,6 +52,6 @@ def parse_component(spec: str, where: str, default: str | None = None) -> dict[s
     name, _, options = spec.partition(":")
     if not name.strip():
         if default is None:
-            raise ValueError(f"{where} names no component; expected NAME[:k=v,...]")
+            raise UserError(f"{where} names no component; expected NAME[:k=v,...]")
         name = default
     return {"type": name.strip(), "options": parse_options(options, where)}

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from .geometry import radial_error, tilt_error
 from .materials import Material, get_material
 
@@ -22,7 +24,7 @@ ACTION_NAMES = ("dx_mm", "dy_mm", "dz_mm", "rx_deg", "ry_deg", "rz_deg")
 
 def _positive(owner: str, name: str, value: float) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{owner}.{name}={value!r} must be a positive finite number")
+        raise UserError(f"{owner}.{name}={value!r} must be a positive finite number")
 
 
 def _counts(owner: str, spec: object, minimum: dict[str, int]) -> None:
@@ -30,7 +32,7 @@ def _counts(owner: str, spec: object, minimum: dict[str, int]) -> None:
     for name, lo in minimum.items():
         v = getattr(spec, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ValueError(f"{owner}.{name}={v!r} must be an integer >= {lo}")
+            raise UserError(f"{owner}.{name}={v!r} must be an integer >= {lo}")
 
 
 ROD_END_SHAPES = ("flat", "chamfer", "hemisphere")
@@ -56,12 +58,12 @@ class RodEndSpec:
     def __post_init__(self) -> None:
         if self.shape not in ROD_END_SHAPES:
             allowed = ", ".join(ROD_END_SHAPES)
-            raise ValueError(f"rod.end.shape={self.shape!r} is not a rod end shape; allowed: {allowed}")
+            raise UserError(f"rod.end.shape={self.shape!r} is not a rod end shape; allowed: {allowed}")
         _positive("rod.end", "edge_radius_mm", self.edge_radius_mm)
         _positive("rod.end", "chamfer_length_mm", self.chamfer_length_mm)
         a = self.chamfer_angle_deg
         if not (isinstance(a, int | float) and math.isfinite(a) and 0 < a < 90):
-            raise ValueError(f"rod.end.chamfer_angle_deg={a!r} must lie in (0, 90) degrees")
+            raise UserError(f"rod.end.chamfer_angle_deg={a!r} must lie in (0, 90) degrees")
 
     def rim_radius_mm(self) -> float:
         """Radius of the rounding of the end-face rim: ``edge_radius_mm`` (flat) or the chamfer's radial
@@ -84,14 +86,14 @@ class RodSpec:
         _positive("rod", "length_mm", self.length_mm)
         _positive("rod", "diameter_mm", self.diameter_mm)
         if not isinstance(self.elements, int) or self.elements < 2:
-            raise ValueError(f"rod.elements={self.elements!r} must be an integer >= 2")
+            raise UserError(f"rod.elements={self.elements!r} must be an integer >= 2")
         if self.diameter_mm >= self.length_mm:
-            raise ValueError(f"rod.diameter_mm={self.diameter_mm} must be smaller than length_mm")
+            raise UserError(f"rod.diameter_mm={self.diameter_mm} must be smaller than length_mm")
         if not isinstance(self.end, RodEndSpec):
-            raise ValueError(f"rod.end={self.end!r} must be a RodEndSpec")
+            raise UserError(f"rod.end={self.end!r} must be a RodEndSpec")
         if self.end.shape != "hemisphere" and not (self.end.rim_radius_mm() < 0.5 * self.radius_mm):
             name = "edge_radius_mm" if self.end.shape == "flat" else "chamfer_length_mm"
-            raise ValueError(
+            raise UserError(
                 f"rod.end.{name}: the rim rounding {self.end.rim_radius_mm():g} mm must be below half the rod "
                 f"radius ({0.5 * self.radius_mm:g} mm)"
             )
@@ -118,12 +120,12 @@ class HoleSpec:
             _positive("hole", name, getattr(self, name))
         t = self.perpendicularity_mm
         if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or not 0 <= t < self.depth_mm:
-            raise ValueError(f"hole.perpendicularity_mm={t!r} must be a finite number in [0, depth_mm={self.depth_mm})")
+            raise UserError(f"hole.perpendicularity_mm={t!r} must be a finite number in [0, depth_mm={self.depth_mm})")
         c = self.entry_chamfer_mm
         if not (isinstance(c, int | float) and math.isfinite(c) and 0 <= c < self.depth_mm):
-            raise ValueError(f"hole.entry_chamfer_mm={c!r} must be a finite number in [0, depth_mm={self.depth_mm})")
+            raise UserError(f"hole.entry_chamfer_mm={c!r} must be a finite number in [0, depth_mm={self.depth_mm})")
         if self.holder_depth_mm <= self.depth_mm:
-            raise ValueError(
+            raise UserError(
                 f"hole.holder_depth_mm={self.holder_depth_mm} must exceed hole.depth_mm={self.depth_mm}"
             )
 
@@ -177,16 +179,16 @@ class GraspSpec:
     def __post_init__(self) -> None:
         _positive("grasp", "band_mm", self.band_mm)
         if len(self.locations_mm) != 3 or any(s < 0 for s in self.locations_mm):
-            raise ValueError(f"grasp.locations_mm={self.locations_mm!r} must be three values >= 0")
+            raise UserError(f"grasp.locations_mm={self.locations_mm!r} must be three values >= 0")
 
     def band(self, grasp: int, rod: RodSpec) -> tuple[float, float]:
         """Arc-length interval [s0, s1] (mm from the proximal end) held by the gripper."""
         if grasp not in range(len(self.locations_mm)):
-            raise ValueError(f"grasp={grasp!r} is not a grasp location; allowed: 0, 1, 2")
+            raise UserError(f"grasp={grasp!r} is not a grasp location; allowed: 0, 1, 2")
         s0 = self.locations_mm[grasp]
         s1 = s0 + self.band_mm
         if s1 >= rod.length_mm:
-            raise ValueError(f"grasp band [{s0}, {s1}] mm does not fit a {rod.length_mm} mm rod")
+            raise UserError(f"grasp band [{s0}, {s1}] mm does not fit a {rod.length_mm} mm rod")
         return s0, s1
 
     def centre(self, grasp: int, rod: RodSpec) -> float:
@@ -208,7 +210,7 @@ class ContactSpec:
         _positive("contact", "stiffness_n_per_m", self.stiffness_n_per_m)
         _positive("contact", "activation_mm", self.activation_mm)
         if not (0 <= self.mu_dynamic <= self.mu_static):
-            raise ValueError(
+            raise UserError(
                 f"contact.mu_dynamic={self.mu_dynamic} must lie in [0, mu_static={self.mu_static}]"
             )
 
@@ -249,13 +251,13 @@ class RobotSpec:
 
     def __post_init__(self) -> None:
         if self.mode not in ROBOT_MODES:
-            raise ValueError(f"robot.mode={self.mode!r} is not a robot mode; allowed: {', '.join(ROBOT_MODES)}")
+            raise UserError(f"robot.mode={self.mode!r} is not a robot mode; allowed: {', '.join(ROBOT_MODES)}")
         for name in ("force_limit_n", "torque_limit_nm", "translational_stiffness_n_per_m",
                      "rotational_stiffness_nm_per_rad"):
             _positive("robot", name, getattr(self, name))
         t = self.limit_tolerance
         if isinstance(t, bool) or not (isinstance(t, int | float) and math.isfinite(t) and 0 < t < 1):
-            raise ValueError(f"robot.limit_tolerance={t!r} must lie in (0, 1)")
+            raise UserError(f"robot.limit_tolerance={t!r} must lie in (0, 1)")
 
     @property
     def limited(self) -> bool:
@@ -280,9 +282,9 @@ class ActionBounds:
 
     def __post_init__(self) -> None:
         if len(self.low) != 6 or len(self.high) != 6:
-            raise ValueError("action bounds need six low and six high values")
+            raise UserError("action bounds need six low and six high values")
         if any(lo > hi for lo, hi in zip(self.low, self.high, strict=True)):
-            raise ValueError(f"action bounds low={self.low} exceed high={self.high}")
+            raise UserError(f"action bounds low={self.low} exceed high={self.high}")
 
     @property
     def low_array(self) -> np.ndarray:
@@ -301,9 +303,9 @@ class ActionBounds:
         """
         a = np.asarray(action, dtype=float)
         if a.shape[-1] != 6:
-            raise ValueError(f"action must have 6 components {ACTION_NAMES}, got shape {a.shape}")
+            raise UserError(f"action must have 6 components {ACTION_NAMES}, got shape {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"action has non-finite components: {a.tolist()}")
+            raise UserError(f"action has non-finite components: {a.tolist()}")
         c = np.clip(a, self.low_array, self.high_array)
         return c, bool(np.any(c != a))
 
@@ -352,9 +354,9 @@ class Stage1Spec:
                      "sigma_phi_deg", "handoff_radial_mm", "handoff_depth_mm", "handoff_tilt_deg", "dt_s"):
             _positive("stage1", name, getattr(self, name))
         if not (math.isfinite(self.tilt_deadband_deg) and self.tilt_deadband_deg >= 0):
-            raise ValueError(f"stage1.tilt_deadband_deg={self.tilt_deadband_deg!r} must be a finite number >= 0")
+            raise UserError(f"stage1.tilt_deadband_deg={self.tilt_deadband_deg!r} must be a finite number >= 0")
         if not (math.isfinite(self.target_depth_mm) and self.target_depth_mm < 0):
-            raise ValueError(f"stage1.target_depth_mm={self.target_depth_mm!r} must be < 0 (in front of the hole)")
+            raise UserError(f"stage1.target_depth_mm={self.target_depth_mm!r} must be < 0 (in front of the hole)")
 
 
 @dataclass(frozen=True)
@@ -382,7 +384,7 @@ class Stage2Spec:
         for name in ("dt_s", "success_depth_mm", "success_radial_mm", "success_tilt_deg"):
             _positive("stage2", name, getattr(self, name))
         if not (1 <= self.execute <= self.horizon):
-            raise ValueError(f"stage2.execute={self.execute} must lie in [1, horizon={self.horizon}]")
+            raise UserError(f"stage2.execute={self.execute} must lie in [1, horizon={self.horizon}]")
 
     def success(self, g: np.ndarray) -> bool:
         """Depth ≥ 15 mm, radial ≤ 0.5 mm and tilt ≤ 2° (paper Table I)."""

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 SIDE_POSITION = (310.0, -330.0, 190.0)
 SIDE_TARGET = (0.0, -38.0, 0.0)
 SIDE_FOV_DEG = 25.0
@@ -56,17 +58,17 @@ class Intrinsics:
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < 4:
-                raise ValueError(f"intrinsics.{name}={v!r} must be an integer >= 4")
+                raise UserError(f"intrinsics.{name}={v!r} must be an integer >= 4")
         for name in ("fx", "fy"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"intrinsics.{name}={v!r} must be a positive finite number")
+                raise UserError(f"intrinsics.{name}={v!r} must be a positive finite number")
 
     @classmethod
     def from_fov(cls, width: int, height: int, fov_deg: float) -> Intrinsics:
         """Square pixels, principal point at the image centre, horizontal field of view ``fov_deg``."""
         if not 1.0 <= fov_deg <= 170.0:
-            raise ValueError(f"fov_deg={fov_deg!r} must lie in [1, 170] degrees")
+            raise UserError(f"fov_deg={fov_deg!r} must lie in [1, 170] degrees")
         f = 0.5 * width / np.tan(np.radians(0.5 * fov_deg))
         return cls(int(width), int(height), float(f), float(f), 0.5 * width, 0.5 * height)
 
@@ -84,7 +86,7 @@ def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndar
     x = _cross(z, up)
     n = np.linalg.norm(x)
     if n < 1e-9:
-        raise ValueError("look_at: the up vector is parallel to the viewing direction")
+        raise UserError("look_at: the up vector is parallel to the viewing direction")
     x /= n
     y = _cross(z, x)  # image down
     rot = np.empty((3, 3))
@@ -214,5 +216,5 @@ def _wh(resolution: int | tuple[int, int]) -> tuple[int, int]:
     if isinstance(resolution, int | np.integer):
         return int(resolution), int(resolution)
     if len(resolution) != 2:
-        raise ValueError(f"resolution={resolution!r} must be an integer or (width, height)")
+        raise UserError(f"resolution={resolution!r} must be an integer or (width, height)")
     return int(resolution[0]), int(resolution[1])

@@ -24,6 +24,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 _INF = 1 << 20  # "no feature in this column": larger than any image side
 
 
@@ -158,5 +160,5 @@ def band_signed_distance(mask: np.ndarray, band: int) -> np.ndarray:
     have pixels on both sides).
     """
     if band < 1:
-        raise ValueError(f"band={band!r} must be >= 1 px")
+        raise UserError(f"band={band!r} must be >= 1 px")
     return _band_sdf(np.ascontiguousarray(mask, dtype=np.bool_), int(band))

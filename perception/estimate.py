@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import g_from_tip
 from rodforesight.core.task import TaskSpec
 
@@ -58,18 +59,18 @@ class EstimatorConfig:
 
     def __post_init__(self) -> None:
         if not self.fit_length_mm > 0:
-            raise ValueError(f"estimator.fit_length_mm={self.fit_length_mm!r} must be > 0")
+            raise UserError(f"estimator.fit_length_mm={self.fit_length_mm!r} must be > 0")
         if not self.square_agreement_mm > 0:
-            raise ValueError(f"estimator.square_agreement_mm={self.square_agreement_mm!r} must be > 0")
+            raise UserError(f"estimator.square_agreement_mm={self.square_agreement_mm!r} must be > 0")
         if not self.face_tolerance_mm > 0:
-            raise ValueError(f"estimator.face_tolerance_mm={self.face_tolerance_mm!r} must be > 0")
+            raise UserError(f"estimator.face_tolerance_mm={self.face_tolerance_mm!r} must be > 0")
         if not self.hole_behind_mm >= 0:
-            raise ValueError(f"estimator.hole_behind_mm={self.hole_behind_mm!r} must be >= 0")
+            raise UserError(f"estimator.hole_behind_mm={self.hole_behind_mm!r} must be >= 0")
         if not self.plane_band_mm > 0:
-            raise ValueError(f"estimator.plane_band_mm={self.plane_band_mm!r} must be > 0")
+            raise UserError(f"estimator.plane_band_mm={self.plane_band_mm!r} must be > 0")
         for name in ("min_rod_points", "min_edge_points", "iterations"):
             if getattr(self, name) < 1:
-                raise ValueError(f"estimator.{name}={getattr(self, name)!r} must be >= 1")
+                raise UserError(f"estimator.{name}={getattr(self, name)!r} must be >= 1")
 
 
 @dataclass

@@ -11,13 +11,15 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from rodforesight.core.errors import UserError
+
 
 def build_options(cls: type, owner: str, options: dict[str, Any]) -> Any:
     """``cls(**options)``; an unknown option is a ValueError listing what is allowed."""
     allowed = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(options) - set(allowed))
     if unknown:
-        raise ValueError(f"{owner}: option {unknown[0]!r} is unknown; allowed: {', '.join(allowed)}")
+        raise UserError(f"{owner}: option {unknown[0]!r} is unknown; allowed: {', '.join(allowed)}")
     return cls(**options)
 
 

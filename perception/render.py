@@ -30,6 +30,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import Geometry
 from rodforesight.core.task import TaskSpec
 
@@ -488,7 +489,7 @@ def _render(cameras: tuple[Camera, ...], scene: Scene) -> list[View]:
 
 def _render_locked(cameras: tuple[Camera, ...], scene: Scene) -> list[View]:
     if len(cameras) > 2:
-        raise ValueError(f"at most two cameras per render, got {len(cameras)}")
+        raise UserError(f"at most two cameras per render, got {len(cameras)}")
     views, shapes = [], []
     for camera in cameras:
         h, w = camera.shape
@@ -525,7 +526,7 @@ class RendererConfig:
         res = self.resolution
         sizes = [res] if isinstance(res, int) else list(res)
         if len(sizes) not in (1, 2) or any(not isinstance(v, int) or not 8 <= v <= 2048 for v in sizes):
-            raise ValueError(f"renderer.resolution={res!r} must be an integer (or two) in [8, 2048]")
+            raise UserError(f"renderer.resolution={res!r} must be an integer (or two) in [8, 2048]")
 
 
 class RayCastRenderer:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import Geometry, straight_pose
 from rodforesight.core.labels import BACKGROUND, GRIPPER, HOLDER, HOLE, LABEL_COLOURS, LABELS, ROD  # noqa: F401
 from rodforesight.core.task import TaskSpec
@@ -72,10 +73,10 @@ class Scene:
         """The scene of a backend geometry (hole frame) for a hole placed at ``hole_offset_mm``."""
         off = np.asarray(hole_offset_mm, dtype=float)
         if off.shape != (3,) or not np.all(np.isfinite(off)):
-            raise ValueError(f"hole_offset_mm={hole_offset_mm!r} must be three finite numbers")
+            raise UserError(f"hole_offset_mm={hole_offset_mm!r} must be three finite numbers")
         nodes = np.asarray(geometry.centreline, dtype=float)
         if nodes.ndim != 2 or nodes.shape[1] != 3 or len(nodes) < 2:
-            raise ValueError(f"geometry.centreline must be [N >= 2, 3], got shape {nodes.shape}")
+            raise UserError(f"geometry.centreline must be [N >= 2, 3], got shape {nodes.shape}")
         r = float(geometry.radius_mm)
         R = np.asarray(geometry.gripper_rotation, dtype=float)
         c = np.asarray(geometry.gripper_position, dtype=float) + off

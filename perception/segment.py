@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from .labelling import find_root
 from .observation import Frames, Observation, View
 from .options import build_options
@@ -228,7 +230,7 @@ class OracleSegmenter:
 
     def __init__(self, **options) -> None:
         if options:
-            raise ValueError(f"segmenter 'oracle' takes no options, got {sorted(options)}")
+            raise UserError(f"segmenter 'oracle' takes no options, got {sorted(options)}")
 
     def reset(self, seed: int | None = None) -> None:
         """Nothing to forget."""
@@ -260,18 +262,18 @@ class NoisyConfig:
         for name in ("boundary_flip_prob", "blob_miss_prob", "swap_prob", "lose_prob"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
-                raise ValueError(f"segmenter.{name}={v!r} must be a probability in [0, 1]")
+                raise UserError(f"segmenter.{name}={v!r} must be a probability in [0, 1]")
         for name in ("blob_add_rate", "depth_noise_mm"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
-                raise ValueError(f"segmenter.{name}={v!r} must be a finite number >= 0")
+                raise UserError(f"segmenter.{name}={v!r} must be a finite number >= 0")
         for name in ("small_blob_px", "max_lost_frames", "min_new_px", "max_carry_frames"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"segmenter.{name}={v!r} must be an integer >= 1")
+                raise UserError(f"segmenter.{name}={v!r} must be an integer >= 1")
         lo, hi = self.blob_radius_px
         if not (1 <= lo <= hi):
-            raise ValueError(f"segmenter.blob_radius_px={self.blob_radius_px!r} must be 1 <= low <= high")
+            raise UserError(f"segmenter.blob_radius_px={self.blob_radius_px!r} must be 1 <= low <= high")
 
 
 def jitter_boundary(labels: np.ndarray, prob: float, rng: np.random.Generator) -> np.ndarray:

@@ -40,6 +40,8 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from rodforesight.core.errors import UserError
+
 from .camera import SIDE_POSITION, SIDE_TARGET, WRIST_OFFSET_MM, WRIST_TARGET_MM, Camera
 from .distance import window_sdf
 from .observation import Frames, Observation, View
@@ -154,7 +156,7 @@ class StereoWindowMixing:
         for name in ("window_native_px", "native_focal_px"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"sensing mixing.{name}={v!r} must be a positive finite number")
+                raise UserError(f"sensing mixing.{name}={v!r} must be a positive finite number")
 
     def window_px(self, focal_px: float) -> float:
         """Window width in pixels of an image with focal length ``focal_px``."""
@@ -646,7 +648,7 @@ class TrackingDrift:
         """Advance by ``frames`` frames (since this view's last step) and return its per-class offsets
         (rows, cols) px."""
         if not (isinstance(frames, int | np.integer) and frames >= 1):
-            raise ValueError(f"frames={frames!r} must be an integer >= 1")
+            raise UserError(f"frames={frames!r} must be an integer >= 1")
         s = self.sigma_px * width / REFERENCE_RESOLUTION
         prev = self.state.get(view)
         eps = rng.standard_normal((N_CLASSES, 2))
@@ -690,7 +692,7 @@ class RodSurfaceDepthError:
         for name, lo in (("sigma_mm", 0.0), ("corr_px", 1e-6), ("holder", 0.0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < lo:
-                raise ValueError(f"sensing rod_surface.{name}={v!r} must be a finite number >= {lo}")
+                raise UserError(f"sensing rod_surface.{name}={v!r} must be a finite number >= {lo}")
 
     def field(self, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
         """One episode's error field (mm) over an image of ``shape``."""
@@ -771,17 +773,17 @@ OPTIONAL_SOURCES = {"mixing": _mixing, "rod_surface": _rod_surface}
 def _replaced(owner: str, source: Any, options: Any) -> Any:
     """``source`` with ``options`` (a table of its fields) replaced; errors name the source and field."""
     if not isinstance(options, dict):
-        raise ValueError(f"{owner} must be a table of its parameters or false (off), not {options!r}")
+        raise UserError(f"{owner} must be a table of its parameters or false (off), not {options!r}")
     known = [f.name for f in dataclasses.fields(source) if f.init and f.name not in ("name", "state")]
     unknown = sorted(set(options) - set(known))
     if unknown:
-        raise ValueError(f"{owner}: parameter {unknown[0]!r} is unknown; allowed: {', '.join(known)}")
+        raise UserError(f"{owner}: parameter {unknown[0]!r} is unknown; allowed: {', '.join(known)}")
     for key, value in options.items():
         if isinstance(getattr(source, key), bool):
             if not isinstance(value, bool):
-                raise ValueError(f"{owner}.{key}={value!r} must be true or false")
+                raise UserError(f"{owner}.{key}={value!r} must be true or false")
         elif isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-            raise ValueError(f"{owner}.{key}={value!r} must be a finite number >= 0")
+            raise UserError(f"{owner}.{key}={value!r} must be a finite number >= 0")
     return dataclasses.replace(source, **options)
 
 
@@ -796,13 +798,13 @@ def make_profile(name: str, options: dict[str, Any] | None = None) -> SensingPro
     An unknown profile, source, view or parameter is a ValueError listing the allowed ones.
     """
     if name not in PROFILES:
-        raise ValueError(f"perception.sensing={name!r} is not a sensing profile; allowed: {', '.join(PROFILES)}")
+        raise UserError(f"perception.sensing={name!r} is not a sensing profile; allowed: {', '.join(PROFILES)}")
     profile = PROFILES[name]()
     changes: dict[str, Any] = {}
     for source, value in (options or {}).items():
         owner = f"perception.sensing_options.{source}"
         if source not in SOURCES:
-            raise ValueError(f"{owner}: {source!r} is not an error source; allowed: {', '.join(SOURCES)}")
+            raise UserError(f"{owner}: {source!r} is not an error source; allowed: {', '.join(SOURCES)}")
         current = getattr(profile, source)
         if value is False:
             changes[source] = None
@@ -810,13 +812,13 @@ def make_profile(name: str, options: dict[str, Any] | None = None) -> SensingPro
         if current is None and source in OPTIONAL_SOURCES:
             current = OPTIONAL_SOURCES[source]()
         if current is None:
-            raise ValueError(f"{owner}: the {name!r} profile has no {source} source to set parameters of")
+            raise UserError(f"{owner}: the {name!r} profile has no {source} source to set parameters of")
         if source in PER_VIEW:
             if not isinstance(value, dict):
-                raise ValueError(f"{owner} must be a table per view ({', '.join(VIEWS)}) or false (off)")
+                raise UserError(f"{owner} must be a table per view ({', '.join(VIEWS)}) or false (off)")
             bad = sorted(set(value) - set(current))
             if bad:
-                raise ValueError(f"{owner}: {bad[0]!r} is not a view; allowed: {', '.join(current)}")
+                raise UserError(f"{owner}: {bad[0]!r} is not a view; allowed: {', '.join(current)}")
             changes[source] = {v: _replaced(f"{owner}.{v}", s, value.get(v, {})) for v, s in current.items()}
         else:
             changes[source] = _replaced(owner, current, value)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import (
     g_from_tip,
     radial_error,
@@ -42,7 +43,7 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name in ("position_gain", "tilt_gain"):
             if not 0 < getattr(self, name) <= 1:
-                raise ValueError(f"expert.{name}={getattr(self, name)} must lie in (0, 1]")
+                raise UserError(f"expert.{name}={getattr(self, name)} must lie in (0, 1]")
 
 
 class GeometryExpert:

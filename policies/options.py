@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rodforesight.core.errors import UserError
+
 
 @dataclass(frozen=True)
 class ServoOptions:
@@ -27,4 +29,4 @@ class RigidLeverOptions:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.lever_mm, int | float) and 0 < self.lever_mm < 1e4):
-            raise ValueError(f"rigid-lever.lever_mm={self.lever_mm!r} must lie in (0, 1e4) mm")
+            raise UserError(f"rigid-lever.lever_mm={self.lever_mm!r} must lie in (0, 1e4) mm")

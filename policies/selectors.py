@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.policy import select_chunk
 
@@ -34,9 +35,9 @@ class DisagreementSelectorOptions:
 
     def __post_init__(self) -> None:
         if not self.kappa >= 0:
-            raise ValueError(f"kappa={self.kappa!r} must be >= 0")
+            raise UserError(f"kappa={self.kappa!r} must be >= 0")
         if not self.tol >= 0:
-            raise ValueError(f"tol={self.tol!r} must be >= 0")
+            raise UserError(f"tol={self.tol!r} must be >= 0")
 
 
 def pessimistic_errors(members: np.ndarray, execute: int, kappa: float) -> tuple[np.ndarray, np.ndarray]:
@@ -76,7 +77,7 @@ class MarginSelectorOptions:
     def __post_init__(self) -> None:
         for name in ("tilt_margin_deg", "radial_margin_mm"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be >= 0")
+                raise UserError(f"{name}={getattr(self, name)!r} must be >= 0")
 
 
 class MarginSelector:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, tangent_from_tilt, tilt_error
 from rodforesight.core.policy import Frame
 from rodforesight.core.rules import StationaryCounter, within_handoff
@@ -34,7 +35,7 @@ class Stage1Servo:
 
     def __init__(self, spec: Stage1Spec | None = None, **options: Any) -> None:
         if options:
-            raise ValueError(f"stage1 servo takes no options, got {sorted(options)}")
+            raise UserError(f"stage1 servo takes no options, got {sorted(options)}")
         self.spec = spec or Stage1Spec()
         self.reset({})
 

@@ -10,6 +10,8 @@ configs (pure data): :class:`LearnedOptions`, :class:`NetworkConfig`, :class:`Wo
 use): :class:`MaskEncoder`, :func:`transformer_stack`, :class:`WorldModelNet`, :class:`LearnedWorldModel`,
 :class:`LearnedPolicy`, the action box helpers, sampling weights, checkpoints. Running: :func:`create`
 builds any registered part, :func:`run_cli` runs a ``rodforesight`` command in this process.
+:class:`UserError` (1.1) is what a plugin raises for a bad option or input: the command line prints it as
+one line.
 
 The API version changes its minor number when something is added and its major number when something
 is removed or changes meaning; ``rodforesight plugins`` names a plugin whose version does not fit.
@@ -22,6 +24,7 @@ from typing import Any
 
 from rodforesight.core.backend import RodBackend
 from rodforesight.core.config import Component
+from rodforesight.core.errors import UserError
 from rodforesight.core.hookspecs import API_VERSION, PluginSpec, hookimpl
 from rodforesight.core.policy import ChunkPolicy, ChunkSelector, Frame, Stage1Controller, WorldModel
 from rodforesight.core.registry import DISABLE_ENV, PluginError, get_registry
@@ -52,7 +55,8 @@ _LAZY = {
 __all__ = ["API_VERSION", "DELTA_SCALE", "DISABLE_ENV", "G_SCALE", "ONE_STAGE_BOUNDS", "STAGE2_BOUNDS",
            "ChunkPolicy", "ChunkSelector", "Component", "Frame", "LearnedOptions", "NetworkConfig", "PluginError",
            "PluginSpec", "RodBackend", "Stage1Controller", "Stage2Spec", "TaskSpec", "TransformerShape", "WorldModel",
-           "WorldModelConfig", "create", "encoder_config", "get_registry", "hookimpl", "observation_frames",
+           "UserError", "WorldModelConfig", "create", "encoder_config", "get_registry", "hookimpl",
+           "observation_frames",
            "one_stage", "run_cli", *_LAZY]
 
 

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame, policy_frames
 
 
@@ -16,17 +17,17 @@ def observation_frames(history: Sequence[Frame], cfg: Any) -> np.ndarray:
     ``cfg`` gives ``history`` and ``image_size`` (the encoder settings); images larger than ``S`` are
     downsampled by nearest neighbour, and a history shorter than the network's repeats its oldest frame."""
     if not history:
-        raise ValueError("a frame-based network needs at least one frame")
+        raise UserError("a frame-based network needs at least one frame")
     out = []
     for f in list(history)[-cfg.history:]:
         obs = f.observation
         if not isinstance(obs, dict) or "side" not in obs or "wrist" not in obs:
             keys = f" with keys {sorted(obs)}" if isinstance(obs, dict) else ""
-            raise ValueError("a frame-based network reads frame.observation['side'] and ['wrist'] label images; "
+            raise UserError("a frame-based network reads frame.observation['side'] and ['wrist'] label images; "
                              f"got {type(obs).__name__}{keys}")
         size = np.shape(obs["side"])
         if len(size) != 2 or size[0] != size[1] or size[0] % cfg.image_size:
-            raise ValueError(f"label images of shape {size} cannot be downsampled to {cfg.image_size} px "
+            raise UserError(f"label images of shape {size} cannot be downsampled to {cfg.image_size} px "
                              f"(need square images whose side is a multiple of {cfg.image_size})")
         out.append(policy_frames(obs, size[0] // cfg.image_size))
     while len(out) < cfg.history:

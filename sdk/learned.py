@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame
 from rodforesight.core.task import Stage2Spec, TaskSpec, one_stage
 
@@ -146,7 +147,7 @@ class LearnedWorldModel(Learned):
         """Geometry ``[k, H + 1, 5]`` after every action of every chunk (index 0: the current geometry)."""
         chunks = np.asarray(chunks, dtype=np.float32)
         if chunks.ndim != 3 or chunks.shape[1] != self.config.horizon or chunks.shape[2] != self.config.action_dim:
-            raise ValueError(f"chunks of shape {chunks.shape} do not fit the world model's "
+            raise UserError(f"chunks of shape {chunks.shape} do not fit the world model's "
                              f"[k, {self.config.horizon}, {self.config.action_dim}]")
         y = self.net(self.frames(history)[None], torch.from_numpy(chunks).to(self.device)[None])
         return y[0].cpu().numpy().astype(np.float64)
@@ -195,11 +196,11 @@ class LearnedPolicy(Learned):
         if box != (tuple(self.config.action_low), tuple(self.config.action_high)):
             hint = (" (a one-stage policy runs from the initial pose under the one-stage task, ONE_STAGE_TASK)"
                     if self.full_task else "")
-            raise ValueError(f"the {self.label} network acts in the box low={list(self.config.action_low)}, "
+            raise UserError(f"the {self.label} network acts in the box low={list(self.config.action_low)}, "
                              f"high={list(self.config.action_high)}; the task's Stage 2 box is low={list(box[0])}, "
                              f"high={list(box[1])}{hint}")
         if self.spec.horizon != self.config.horizon:
-            raise ValueError(f"the network predicts horizon={self.config.horizon}; the task asks {self.spec.horizon}")
+            raise UserError(f"the network predicts horizon={self.config.horizon}; the task asks {self.spec.horizon}")
 
     def reset(self, context: dict[str, Any]) -> None:
         """Pick up the task's Stage 2 spec (refused if its box or horizon is not the network's)."""

@@ -16,6 +16,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from rodforesight.core.errors import UserError
+
 from .config import TransformerShape, WorldModelConfig
 from .encoder import MaskEncoder
 
@@ -71,7 +73,7 @@ class WorldModelNet(nn.Module):
         self.config = cfg
         self.encoder = MaskEncoder(cfg.encoder)
         if self.encoder.settings.action_dim != cfg.action_dim:
-            raise ValueError(f"the encoder's config has action_dim {self.encoder.settings.action_dim}; the world "
+            raise UserError(f"the encoder's config has action_dim {self.encoder.settings.action_dim}; the world "
                              f"model has {cfg.action_dim}")
         c = self.encoder.cond_dim
         self.source_head = nn.Sequential(nn.Linear(c, c), nn.Mish(), nn.Linear(c, cfg.geometry_dim))
@@ -92,7 +94,7 @@ class WorldModelNet(nn.Module):
     def rollout(self, cond: Tensor, chunks: Tensor) -> tuple[Tensor, Tensor]:
         """Source geometry ``[B, 5]`` and deltas ``[B, K, H, 5]`` (physical) from conditions ``[B, c]``."""
         if chunks.shape[2] != self.config.horizon:
-            raise ValueError(f"chunks of {chunks.shape[2]} actions; the world model was built for "
+            raise UserError(f"chunks of {chunks.shape[2]} actions; the world model was built for "
                              f"{self.config.horizon}")
         y0 = self.source_head(cond) * self.g_scale
         return y0, self.deltas(cond, self.encode_actions(chunks.to(cond.dtype))) * self.delta_scale

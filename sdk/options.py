@@ -4,13 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rodforesight.core.errors import UserError
+
 
 def check_device(device: str, threads: int) -> None:
     """Refuse a torch device other than ``cpu``/``cuda``/``cuda:N`` and a negative thread count."""
     if device != "cpu" and not device.startswith("cuda"):
-        raise ValueError(f"device={device!r}; allowed: cpu, cuda, cuda:N")
+        raise UserError(f"device={device!r}; allowed: cpu, cuda, cuda:N")
     if threads < 0:
-        raise ValueError(f"threads={threads} must be >= 0")
+        raise UserError(f"threads={threads} must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from ...core.materials import Material
 from .contact import HoleGeometry, contact_forces, edge_closest, edge_gap, surface_gap
 from .kernels import END_POINTS, band_matrix, contact, elements, end_contact, inertia
@@ -117,7 +119,7 @@ class RodModel:
         # with a rim rounded by edge_radius_m, a rigid body on the distal node with END_POINTS contact
         # points (rim and entry-edge samples) after the others
         if end not in ("hemisphere", "flat"):
-            raise ValueError(f"end={end!r} is not a rod end of this model; allowed: hemisphere, flat")
+            raise UserError(f"end={end!r} is not a rod end of this model; allowed: hemisphere, flat")
         self.end = end
         self.flat_end = end == "flat"
         self.end_rim_radius = float(edge_radius_m)
@@ -126,9 +128,9 @@ class RodModel:
         self.end_u_last = max(0.0, 1.0 - radius_m / float(self.ell[-1])) if self.flat_end else 1.0
         if self.flat_end:
             if not (0 < self.end_rim_radius < radius_m):
-                raise ValueError(f"edge_radius_m={edge_radius_m!r} must lie in (0, rod radius {radius_m})")
+                raise UserError(f"edge_radius_m={edge_radius_m!r} must lie in (0, rod radius {radius_m})")
             if samples != 1:
-                raise ValueError("a flat rod end needs contact_samples = 1 (the compiled contact kernel)")
+                raise UserError("a flat rod end needs contact_samples = 1 (the compiled contact kernel)")
             self.S += END_POINTS
         self.dofs = 6 * self.n
         # IPC-style projected Newton: in each contact point's barrier Hessian E''nnᵀ + E'∇²g only the
@@ -387,7 +389,7 @@ class RodModel:
                 Kc = Kc_n
         elif self.hole is not None:
             if self.flat_end:
-                raise ValueError("a flat rod end is modelled by the compiled contact kernel only (use_numba)")
+                raise UserError("a flat rod end is modelled by the compiled contact kernel only (use_numba)")
             Sg = self.S - self.E
             pg = self.sample_points(x)
             ue = edge_closest(x[:, :-1], x[:, 1:], self.hole)  # [b, E]

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 from ...core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
 from ...core.cases import InsertionCase
 from ...core.geometry import Geometry, frame_from_tangent, g_from_tip, straight_pose
@@ -107,7 +109,7 @@ class CosseratBackend(RodBackend):
         if key not in self._models:
             t, o = self.task, self.options
             if t.hole.entry_chamfer_mm != 0.0:
-                raise ValueError(
+                raise UserError(
                     f"hole.entry_chamfer_mm={t.hole.entry_chamfer_mm!r}: the cosserat backend models a sharp entry "
                     "edge only; allowed: 0.0"
                 )
@@ -157,7 +159,7 @@ class CosseratBackend(RodBackend):
         s0, s1 = self.task.grasp.band(case.grasp, self.task.rod)
         band = np.nonzero((model.s * 1e3 >= s0 - 1e-6) & (model.s * 1e3 <= s1 + 1e-6))[0]
         if len(band) < 2:
-            raise ValueError(f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements")
+            raise UserError(f"grasp band [{s0}, {s1}] mm holds fewer than 2 nodes at {self.elements} elements")
         c = pose.point(self.task.grasp.centre(case.grasp, self.task.rod)) * 1e-3
         off = (x[band] - c) @ Rn
         frames = np.tile(np.eye(3), (len(band), 1, 1))
@@ -186,7 +188,7 @@ class CosseratBackend(RodBackend):
     def _check_action(self, action) -> str | None:
         a = np.asarray(action, dtype=float)
         if a.shape != (6,):
-            raise ValueError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
+            raise UserError(f"action must have shape (6,) [dx, dy, dz (mm), rx, ry, rz (deg)], got {a.shape}")
         if not np.all(np.isfinite(a)):
             return f"non-finite action {a.tolist()}"  # RodBackend contract: a recorded failure
         o = self.options
@@ -207,7 +209,7 @@ class CosseratBackend(RodBackend):
     def step(self, state: CosseratState, action: np.ndarray, dt: float = 0.05) -> tuple[CosseratState, StepInfo]:
         """One control interval with adaptive substep halving; ``state`` is never modified."""
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
+            raise UserError(f"dt={dt!r} must be a positive finite number of seconds")
         bad = self._check_action(action)
         if bad:
             return state, StepInfo(False, 0, 0, reason=bad)
@@ -300,7 +302,7 @@ class CosseratBackend(RodBackend):
         """
         actions = np.asarray(actions, dtype=float)
         if actions.ndim != 2 or actions.shape[1] != 6 or len(states) != len(actions):
-            raise ValueError(f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}")
+            raise UserError(f"{len(states)} states need actions of shape ({len(states)}, 6), got {actions.shape}")
         results: list = [None] * len(states)
         groups: dict = {}
         for i, (s, a) in enumerate(zip(states, actions, strict=True)):

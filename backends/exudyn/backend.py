@@ -37,6 +37,7 @@ from rodforesight.core.backend import (
     nonfinite_action,
 )
 from rodforesight.core.cases import InsertionCase
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import Geometry, g_from_tip, peak_bending_strain, straight_pose
 from rodforesight.core.physics.limit import control_motion, limit_reason
 from rodforesight.core.task import TaskSpec
@@ -70,11 +71,11 @@ class ExudynOptions:
         known = {f.name for f in fields(Capabilities)}
         for cap in self.require:
             if cap not in known:
-                raise ValueError(f"exudyn.require has {cap!r}; allowed: {', '.join(sorted(known))}")
+                raise UserError(f"exudyn.require has {cap!r}; allowed: {', '.join(sorted(known))}")
         if not (0 < self.step_size <= 0.05):
-            raise ValueError(f"exudyn.step_size={self.step_size!r} must lie in (0, 0.05] s")
+            raise UserError(f"exudyn.step_size={self.step_size!r} must lie in (0, 0.05] s")
         if not (0 <= self.spectral_radius <= 1):
-            raise ValueError(f"exudyn.spectral_radius={self.spectral_radius!r} must lie in [0, 1]")
+            raise UserError(f"exudyn.spectral_radius={self.spectral_radius!r} must lie in [0, 1]")
         for name in (
             "newton_tolerance",
             "contact_stiffness",
@@ -83,11 +84,11 @@ class ExudynOptions:
             "contact_smoothing",
         ):
             if not getattr(self, name) > 0:
-                raise ValueError(f"exudyn.{name}={getattr(self, name)!r} must be > 0")
+                raise UserError(f"exudyn.{name}={getattr(self, name)!r} must be > 0")
         if isinstance(self.limit_pieces, bool) or not (isinstance(self.limit_pieces, int) and self.limit_pieces >= 1):
-            raise ValueError(f"exudyn.limit_pieces={self.limit_pieces!r} must be an integer >= 1")
+            raise UserError(f"exudyn.limit_pieces={self.limit_pieces!r} must be an integer >= 1")
         if self.contact_damping < 0 or self.beam_damping < 0:
-            raise ValueError("exudyn.contact_damping and beam_damping must be >= 0")
+            raise UserError("exudyn.contact_damping and beam_damping must be >= 0")
 
     @classmethod
     def from_options(cls, options: dict[str, Any]) -> ExudynOptions:
@@ -95,7 +96,7 @@ class ExudynOptions:
         allowed = {f.name for f in fields(cls)}
         unknown = sorted(set(options) - allowed)
         if unknown:
-            raise ValueError(f"unknown exudyn option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+            raise UserError(f"unknown exudyn option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
         opts = dict(options)
         if "require" in opts:
             opts["require"] = tuple(str(v) for v in opts["require"])
@@ -607,7 +608,7 @@ class ExudynBackend(RodBackend):
 
         a = np.asarray(action, dtype=float)
         if not (dt > 0 and math.isfinite(dt)):
-            raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
+            raise UserError(f"dt={dt!r} must be a positive finite number of seconds")
         bad = nonfinite_action(a)  # RodBackend contract: a recorded failure, the input state unchanged
         if bad:
             return state, StepInfo(False, substeps=0, reason=bad)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from rodforesight.core.backend import StaticsProblem, StaticsResult
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import matrix_to_rotvec
 
 from .rod import Section, add_rod, node_positions, node_rotation
@@ -40,7 +41,7 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
     clamp = problem.clamp_mm * 1e-3
     fixed = [i for i, v in enumerate(s) if v <= clamp + 1e-12] or [0]
     if clamp > 0 and s[fixed[-1]] < clamp - 1e-9:
-        raise ValueError(
+        raise UserError(
             f"clamp_mm={problem.clamp_mm} must fall on a node "
             f"(element length {L / problem.elements * 1e3} mm)"
         )

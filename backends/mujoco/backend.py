@@ -29,6 +29,7 @@ from rodforesight.core.backend import (
     nonfinite_action,
 )
 from rodforesight.core.cases import InsertionCase
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import Geometry, g_from_tip, peak_bending_strain, straight_pose
 from rodforesight.core.physics.limit import control_motion, limit_reason
 from rodforesight.core.task import TaskSpec
@@ -59,23 +60,23 @@ class MujocoOptions:
         known = {f.name for f in fields(Capabilities)}
         for cap in self.require:
             if cap not in known:
-                raise ValueError(f"mujoco.require has {cap!r}; allowed: {', '.join(sorted(known))}")
+                raise UserError(f"mujoco.require has {cap!r}; allowed: {', '.join(sorted(known))}")
         if not (0 < self.timestep <= 5e-3):
-            raise ValueError(f"mujoco.timestep={self.timestep!r} must lie in (0, 5e-3] s")
+            raise UserError(f"mujoco.timestep={self.timestep!r} must lie in (0, 5e-3] s")
         if self.solref_timeconst < 2 * self.timestep:
-            raise ValueError(
+            raise UserError(
                 f"mujoco.solref_timeconst={self.solref_timeconst!r} must be >= 2 × timestep={self.timestep}"
             )
         if self.friction not in ("dynamic", "static"):
-            raise ValueError(f"mujoco.friction={self.friction!r} is not allowed; allowed: dynamic, static")
+            raise UserError(f"mujoco.friction={self.friction!r} is not allowed; allowed: dynamic, static")
         if isinstance(self.limit_pieces, bool) or not (isinstance(self.limit_pieces, int) and self.limit_pieces >= 1):
-            raise ValueError(f"mujoco.limit_pieces={self.limit_pieces!r} must be an integer >= 1")
+            raise UserError(f"mujoco.limit_pieces={self.limit_pieces!r} must be an integer >= 1")
         if not self.end_solref > 0:
-            raise ValueError(f"mujoco.end_solref={self.end_solref!r} must be > 0")
+            raise UserError(f"mujoco.end_solref={self.end_solref!r} must be > 0")
         if self.max_penetration_mm <= 0 or self.max_speed_mps <= 0:
-            raise ValueError("mujoco.max_penetration_mm and max_speed_mps must be > 0")
+            raise UserError("mujoco.max_penetration_mm and max_speed_mps must be > 0")
         if len(self.solimp) != 3:
-            raise ValueError(f"mujoco.solimp={self.solimp!r} must have three values")
+            raise UserError(f"mujoco.solimp={self.solimp!r} must have three values")
 
     @classmethod
     def from_options(cls, options: dict[str, Any]) -> MujocoOptions:
@@ -83,7 +84,7 @@ class MujocoOptions:
         allowed = {f.name for f in fields(cls)}
         unknown = sorted(set(options) - allowed)
         if unknown:
-            raise ValueError(f"unknown mujoco option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+            raise UserError(f"unknown mujoco option {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
         opts = dict(options)
         if "require" in opts:
             opts["require"] = tuple(str(v) for v in opts["require"])
@@ -191,7 +192,7 @@ class MujocoBackend(RodBackend):
         import mujoco
 
         if not (dt > 0 and np.isfinite(dt)):
-            raise ValueError(f"dt={dt!r} must be a positive finite number of seconds")
+            raise UserError(f"dt={dt!r} must be a positive finite number of seconds")
         bad = nonfinite_action(action)  # RodBackend contract: a recorded failure, the input state unchanged
         if bad:
             return state, StepInfo(False, substeps=0, reason=bad)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 
 def clamped_arc_lengths(
     length: float, elements: int, band: tuple[float, float]
@@ -21,17 +23,17 @@ def clamped_arc_lengths(
     """
     s0, s1 = float(band[0]), float(band[1])
     if not (0.0 <= s0 < s1 < length):
-        raise ValueError(f"band={band!r} must satisfy 0 <= s0 < s1 < length={length}")
+        raise UserError(f"band={band!r} must satisfy 0 <= s0 < s1 < length={length}")
     nominal = length / elements
     p = int(round(s0 / nominal)) if s0 > 0 else 0
     if s0 > 0:
         p = max(p, 1)
     m = elements - 2 - p
     if m < 1:
-        raise ValueError(f"elements={elements} too few for a band at {band!r}")
+        raise UserError(f"elements={elements} too few for a band at {band!r}")
     h = (length - s1) / (m + 0.5)
     if s1 - h / 2 <= s0 + 1e-9:
-        raise ValueError(
+        raise UserError(
             f"band {band!r} is shorter than half a free element ({h / 2:.3g}); use more elements"
         )
     s = list(np.linspace(0.0, s0, p + 1)) if p > 0 else [0.0]

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import matrix_to_rotvec, rotvec_to_matrix
 
 
@@ -31,9 +32,9 @@ def check_action(action: np.ndarray) -> np.ndarray:
     """A finite 6-vector, or a ValueError naming the problem (caller errors are not physical failures)."""
     a = np.asarray(action, dtype=float)
     if a.shape != (6,):
-        raise ValueError(f"action must have shape (6,) [dx, dy, dz, rx, ry, rz], got {a.shape}")
+        raise UserError(f"action must have shape (6,) [dx, dy, dz, rx, ry, rz], got {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"action has non-finite components: {a.tolist()}")
+        raise UserError(f"action has non-finite components: {a.tolist()}")
     return a
 
 

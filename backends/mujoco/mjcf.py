@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.materials import Material
 from rodforesight.core.task import HoleSpec
 
@@ -34,7 +35,7 @@ class ContactParams:
 
     def __post_init__(self) -> None:
         if not self.friction >= 0:
-            raise ValueError(f"contact.friction={self.friction!r} must be >= 0")
+            raise UserError(f"contact.friction={self.friction!r} must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -105,9 +106,9 @@ class RodModel:
 
     def __post_init__(self) -> None:
         if self.timestep <= 0:
-            raise ValueError(f"timestep={self.timestep!r} must be > 0")
+            raise UserError(f"timestep={self.timestep!r} must be > 0")
         if self.bore_segments < 8:
-            raise ValueError(f"bore_segments={self.bore_segments} must be >= 8")
+            raise UserError(f"bore_segments={self.bore_segments} must be >= 8")
 
 
 def _fmt(v) -> str:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from rodforesight.core.backend import StaticsProblem, StaticsResult
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import frame_from_tangent, matrix_to_rotvec
 
 from .discretisation import clamped_arc_lengths
@@ -26,7 +27,7 @@ def solve_statics(problem: StaticsProblem, options: Any) -> StaticsResult:
 
     t0 = time.perf_counter()
     if problem.clamp_mm <= 0:
-        raise ValueError(f"clamp_mm={problem.clamp_mm} must be > 0 for the mujoco backend (pinned edge)")
+        raise UserError(f"clamp_mm={problem.clamp_mm} must be > 0 for the mujoco backend (pinned edge)")
     s, pinned = clamped_arc_lengths(problem.length_mm, problem.elements, (0.0, problem.clamp_mm))
     pts = np.zeros((len(s), 3))
     pts[:, 1] = s * 1e-3

@@ -20,6 +20,7 @@ from rodforesight.core.cli.arguments import (
     nonneg_int,
     positive_int,
 )
+from rodforesight.core.errors import UserError
 from rodforesight.core.physics.benchmark import (
     bench_backend,
 )
@@ -87,7 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Measure each backend; a backend that cannot run gets an error row."""
     if args.repeats < 1 or args.batch < 1:
-        raise ValueError(f"--repeats={args.repeats} and --batch={args.batch} must be >= 1")
+        raise UserError(f"--repeats={args.repeats} and --batch={args.batch} must be >= 1")
     options = parse_assignments(args.option, "--option")
     from dataclasses import replace
 
@@ -164,10 +165,10 @@ def run_decision(args: argparse.Namespace) -> int:
     from rodforesight.core.registry import get_registry
 
     if args.repeats < 1 or args.train_steps < 0:
-        raise ValueError(f"--repeats={args.repeats} must be >= 1 and --train-steps={args.train_steps} >= 0")
+        raise UserError(f"--repeats={args.repeats} must be >= 1 and --train-steps={args.train_steps} >= 0")
     cls = get_registry().load("policies", args.policy)
     if not (hasattr(cls, "build_trainable") and hasattr(cls, "from_model")):
-        raise ValueError(f"policy {args.policy!r} has no network to benchmark (build_trainable / from_model)")
+        raise UserError(f"policy {args.policy!r} has no network to benchmark (build_trainable / from_model)")
     profiles = [p.strip() for p in args.profiles.split(",") if p.strip()]
     threads = [int(t) for t in args.threads.split(",") if t.strip()]
     rows = []
@@ -183,7 +184,7 @@ def run_decision(args: argparse.Namespace) -> int:
     for name in [w.strip() for w in args.world_models.split(",") if w.strip()]:
         wcls = get_registry().load("world_models", name)
         if not (hasattr(wcls, "build_trainable") and hasattr(wcls, "from_net")):
-            raise ValueError(f"world model {name!r} has no network to benchmark (build_trainable / from_net)")
+            raise UserError(f"world model {name!r} has no network to benchmark (build_trainable / from_net)")
         for th in threads:
             wm_rows.append({"world_model": name, **bench_world_model(wcls, "compact", th, args.repeats)})
     load = load_average()
@@ -213,7 +214,7 @@ def _reference_paths() -> dict:
 
     support = Path(__file__).resolve().parents[2] / "tests" / "support"
     if not (support / "perception_reference").is_dir():
-        raise ValueError("--reference needs a source checkout: tests/support/perception_reference is not here")
+        raise UserError("--reference needs a source checkout: tests/support/perception_reference is not here")
     sys.path.insert(0, str(support))
     from perception_reference import estimate, render, segment, sensing
 

@@ -12,6 +12,7 @@ import sys
 
 from rodforesight.core.cli.arguments import add_executor_args, executor_overrides, nonneg_int, out_dir, positive_int
 from rodforesight.core.data.branching import branch_set
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.summary import errors_exit_code, errors_line
 from rodforesight.core.specs import parse_component
 
@@ -36,7 +37,7 @@ def register(sub) -> None:
 def run(args) -> int:
     """Branch every demonstration (resuming), then print the summary."""
     if args.selector and not args.world_model:
-        raise ValueError("--selector chooses among a world model's predictions: it needs --world-model")
+        raise UserError("--selector chooses among a world model's predictions: it needs --world-model")
     world_model = parse_component(args.world_model, "--world-model") if args.world_model else None
     selector = parse_component(args.selector, "--selector") if args.selector else None
     summary, ran, errored = branch_set(args.data, out_dir(args.out), args.policy_type, args.policy, limit=args.limit,

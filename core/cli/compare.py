@@ -19,6 +19,7 @@ from rodforesight.core.cli.arguments import (
     positive_int,
 )
 from rodforesight.core.config import write_run_manifest
+from rodforesight.core.errors import UserError
 from rodforesight.core.physics.compare import CompareOptions, compare_backends
 
 
@@ -58,10 +59,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     names = [n.strip() for n in args.backends.split(",") if n.strip()]
     if not names:
-        raise ValueError("--backends must name at least one backend")
+        raise UserError("--backends must name at least one backend")
     ref_name = args.reference or names[0]
     if ref_name not in names:
-        raise ValueError(f"--reference={ref_name!r} is not among --backends={names}")
+        raise UserError(f"--reference={ref_name!r} is not among --backends={names}")
     if args.cases is None and args.case is None:
         args.case = "id-000"  # one in-distribution case unless told otherwise
     cases = cases_from_args(args)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from rodforesight.core.data.resume import repair_collection, store_path
 from rodforesight.core.data.store import DemoStore, merge_stores
+from rodforesight.core.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +33,7 @@ def run_merge(args: argparse.Namespace) -> int:
     paths = [store_path(d) for d in args.dirs]
     out = Path(args.out) / paths[0].name
     if out.exists():
-        raise ValueError(f"--out {args.out!r} already holds {out.name}; merge into a new folder")
+        raise UserError(f"--out {args.out!r} already holds {out.name}; merge into a new folder")
     with merge_stores(paths, out) as store:
         print(json.dumps({"store": str(out), "trajectories": store.n_trajectories, "samples": len(store),
                           "sources": store.meta["sources"], "content_hash": store.content_hash()}, indent=1))
@@ -44,7 +45,7 @@ def run_verify(args: argparse.Namespace) -> int:
     damaged trajectories remain (none remain after ``--repair``)."""
     path = store_path(args.dir)
     if not (path / "zarr.json").exists():
-        raise ValueError(f"{str(args.dir)!r} holds no demonstration store (no demos.zarr/zarr.json)")
+        raise UserError(f"{str(args.dir)!r} holds no demonstration store (no demos.zarr/zarr.json)")
     with DemoStore.open(path) as store:
         damaged = store.damaged()
         report = {"store": str(path), "trajectories": store.n_trajectories, "samples": len(store),

@@ -19,6 +19,7 @@ from rodforesight.core.cli.arguments import (
     positive_int,
 )
 from rodforesight.core.config import write_run_manifest
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.difficulty import DifficultyPlan, run_difficulty
 
 
@@ -60,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     cases = cases_from_args(args)
     if args.limit is not None:
         if args.limit < 1:
-            raise ValueError(f"--limit={args.limit} must be >= 1")
+            raise UserError(f"--limit={args.limit} must be >= 1")
         cases = cases[: args.limit]
     plan = DifficultyPlan(args.ends, args.sensing, args.noise)
     out = Path(args.out)

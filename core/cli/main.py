@@ -17,15 +17,10 @@ import sys
 import warnings
 
 from rodforesight.core import cli as commands
-from rodforesight.core.cases import CaseFileError
-from rodforesight.core.config import ConfigError
+from rodforesight.core.errors import UserError
 from rodforesight.core.registry import PluginError, PluginWarning, get_registry
 
 NOT_COMMANDS = ("main", "arguments")
-
-
-class UserError(Exception):
-    """A problem with what the user asked for; printed without a traceback, exit code 2."""
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -88,7 +83,8 @@ def _restore(sub: argparse._SubParsersAction, before: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: parse, dispatch, and turn user errors into a one-line message."""
+    """Entry point: parse, dispatch, and turn a :class:`~rodforesight.core.errors.UserError` (or a plugin
+    that cannot be loaded) into a one-line message."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -96,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (UserError, ConfigError, CaseFileError, PluginError, ValueError) as exc:
+    except (UserError, PluginError) as exc:  # anything else is a bug and keeps its traceback
         print(f"rodforesight {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file that vanished, a full disk, a permission denied mid-run

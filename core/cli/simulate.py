@@ -15,6 +15,7 @@ from rodforesight.core.cli.arguments import (
     positive_int,
 )
 from rodforesight.core.config import write_run_manifest
+from rodforesight.core.errors import UserError
 from rodforesight.core.files import load_json_checked
 from rodforesight.core.geometry import G_NAMES
 from rodforesight.core.rollout.env import InsertionEnv
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     cases = cases_from_args(args)
     if len(cases) != 1:
-        raise ValueError("simulate needs exactly one case: pass --case ID")
+        raise UserError("simulate needs exactly one case: pass --case ID")
     case = cases[0]
     out = out_dir(args.out)
     if not str(args.actions).endswith(".npy"):

@@ -7,6 +7,7 @@ import json
 import sys
 
 from rodforesight.core.cli.arguments import nonneg_int, positive_int, robot_tasks
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.stress import run_stress, table
 
 
@@ -30,14 +31,14 @@ def run(args: argparse.Namespace) -> int:
     """Run, print the table; exit 1 when anything crashed, left a NaN state or lost data."""
     names = [n.strip() for n in args.backends.split(",") if n.strip()] if args.backends else None
     if args.backends is not None and not names:
-        raise ValueError("--backends must name at least one backend")
+        raise UserError("--backends must name at least one backend")
     if names:
         from rodforesight.core.registry import get_registry
 
         known = get_registry().names("backends")
         unknown = [n for n in names if n not in known]
         if unknown:
-            raise ValueError(f"--backends: {unknown[0]!r} is not a registered backend; registered: {', '.join(known)}")
+            raise UserError(f"--backends: {unknown[0]!r} is not a registered backend; registered: {', '.join(known)}")
     tasks = robot_tasks(args.robot_modes, "--robot-modes")
     say = None if args.json else (lambda text: print(f"stress: {text}", file=sys.stderr, flush=True))
     from rodforesight.core.cli.main import main

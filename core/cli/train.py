@@ -10,6 +10,7 @@ import argparse
 import json
 
 from rodforesight.core.cli.arguments import positive_int
+from rodforesight.core.errors import UserError
 from rodforesight.core.registry import get_registry
 from rodforesight.core.specs import parse_assignments
 
@@ -57,10 +58,10 @@ def run(args: argparse.Namespace) -> int:
     """Build the policy's trainable through the registry and train it (``--runs`` N: N seeds, best kept)."""
     cls = get_registry().load("policies", args.policy)
     if not hasattr(cls, "build_trainable"):
-        raise ValueError(f"policy {args.policy!r} has no training hook (build_trainable); nothing to train")
+        raise UserError(f"policy {args.policy!r} has no training hook (build_trainable); nothing to train")
     overrides = parse_assignments(args.set, "--set")
     if args.runs < 1:
-        raise ValueError(f"--runs={args.runs} must be >= 1")
+        raise UserError(f"--runs={args.runs} must be >= 1")
     if args.runs == 1:
         model = cls.build_trainable(args.profile, **overrides)
         if args.resume:
@@ -107,7 +108,7 @@ def run_world_model(args: argparse.Namespace) -> int:
     """Train the replicas (independent initialisation and data order) and keep the lowest validation loss."""
     cls = get_registry().load("world_models", args.world_model)
     if not hasattr(cls, "build_trainable"):
-        raise ValueError(f"world model {args.world_model!r} has no training hook (build_trainable)")
+        raise UserError(f"world model {args.world_model!r} has no training hook (build_trainable)")
     overrides = parse_assignments(args.set, "--set")
 
     def build(**kw):
@@ -116,7 +117,7 @@ def run_world_model(args: argparse.Namespace) -> int:
     probe = build()
     replicas = args.replicas or int(getattr(probe.config, "replicas", 1))
     if replicas < 1:
-        raise ValueError(f"--replicas={replicas} must be >= 1")
+        raise UserError(f"--replicas={replicas} must be >= 1")
     doc = _train_runs(build, probe, args.branches, args, replicas, "replica")
     print(json.dumps(doc, indent=1, default=str))
     return 0

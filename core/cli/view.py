@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from rodforesight.core.cli.arguments import nonneg_int
+from rodforesight.core.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     require_rerun()
     sources = case_sources(args.target, args.case)
     if args.still and len(sources) > 1:
-        raise ValueError(f"--still draws one case; {len(sources)} are selected (name one with --case)")
+        raise UserError(f"--still draws one case; {len(sources)} are selected (name one with --case)")
     config = run_config(sources[0].run_dir)
     written = []
     for src in sources:

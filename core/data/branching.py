@@ -19,6 +19,7 @@ from rodforesight.core.data.branches import BranchJob, branch_job, sample_digest
 from rodforesight.core.data.collect import demo_case, val_cells
 from rodforesight.core.data.jobs import commit_results
 from rodforesight.core.data.store import DemoStore
+from rodforesight.core.errors import UserError
 from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.components import check_components
 from rodforesight.core.rollout.executors import make_executor
@@ -30,7 +31,7 @@ def open_demos(data: str | Path) -> DemoStore:
     p = Path(data)
     p = p / "demos.zarr" if (p / "demos.zarr").exists() else p
     if not p.exists():
-        raise ValueError(f"{str(data)!r}: no demonstration store there (expected DIR/demos.zarr)")
+        raise UserError(f"{str(data)!r}: no demonstration store there (expected DIR/demos.zarr)")
     return DemoStore.open(p)
 
 
@@ -48,7 +49,7 @@ def branch_set(data: str | Path, out: Path, policy_type: str, checkpoint: str, *
     meta = demos.meta
     collected = meta.get("collect") or {}
     if collected.get("full_task"):
-        raise ValueError(f"{str(data)!r} is a full-task set: matched branches replay Stage 2 demonstrations; "
+        raise UserError(f"{str(data)!r} is a full-task set: matched branches replay Stage 2 demonstrations; "
                          "pass a set collected from Stage 1 hand-offs")
     diameters = collected.get("diameters")  # the diameter study: each trajectory's rod, as collected
     config = dict(meta["config"])

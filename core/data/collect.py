@@ -42,6 +42,7 @@ import numpy as np
 
 from rodforesight.core.cases import CaseSetSpec, InsertionCase, draw_initial
 from rodforesight.core.config import RunConfig, build
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.materials import TRAINING_MATERIALS
 from rodforesight.core.policy import Frame, is_full_task, policy_frames
@@ -90,7 +91,7 @@ def diameter_of(index: int, cells: int, diameters: Sequence[float]) -> float:
     """The ``index``-th trajectory's diameter: ``diameters[(material + grasp + cell + sweep) % n]`` over the
     case cycle of :func:`demo_case` (``cells`` hole cells), so no factor of the cycle fixes the diameter."""
     if not diameters:
-        raise ValueError("diameters must name at least one diameter")
+        raise UserError("diameters must name at least one diameter")
     combos = 9 * cells
     k = index % 3 + (index // 3) % 3 + (index // 9) % cells + index // combos
     return float(diameters[k % len(diameters)])

@@ -29,6 +29,7 @@ from rodforesight.core.data.resume import (
     trajectory_key,
 )
 from rodforesight.core.data.store import DemoStore, DemoStoreError, drop_trajectories
+from rodforesight.core.errors import UserError
 from rodforesight.core.rollout.components import check_components
 from rodforesight.core.rollout.executors import make_executor
 from rodforesight.core.task import ONE_STAGE_TASK
@@ -95,7 +96,7 @@ def demonstrator_overrides(overrides: list[str] | None, full_task: bool, noise: 
     ``full_task``; the noisy expert with ``noise``), then the user's ``overrides`` (which may change the
     one-stage spec), then the noise."""
     if noise is not None and full_task:
-        raise ValueError("DART noise and the full-task set cannot be combined: noise is injected into the "
+        raise UserError("DART noise and the full-task set cannot be combined: noise is injected into the "
                          "Stage 2 expert, the full-task set is recorded with the full-task expert")
     ours = [*EXPERT_STAGE2, *(FULL_TASK_OVERRIDES if full_task else ())]
     out = [*ours, *(overrides or [])]

@@ -50,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
+
 __all__ = [
     "DemoStore",
     "DemoStoreError",
@@ -127,7 +129,7 @@ _INPUT_KEYS = (
 _REQUIRED = ("frames", "actions", "g", "phase", "split", "case_id", "traj_index")
 
 
-class DemoStoreError(ValueError):
+class DemoStoreError(UserError):
     """A store that cannot be created, opened or appended to; the message says which and why."""
 
 

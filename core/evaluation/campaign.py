@@ -10,6 +10,7 @@ from typing import Any
 
 from rodforesight.core.cases import InsertionCase
 from rodforesight.core.config import RunConfig, write_run_manifest
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.jobs import EpisodeJob, episode_job
 from rodforesight.core.evaluation.report import plot_errors, table, write_snapshots
 from rodforesight.core.evaluation.summary import summarise
@@ -42,7 +43,7 @@ def result_record(result: EpisodeResult, inputs: str) -> dict[str, Any]:
     return d
 
 
-class ResultFileError(ValueError):
+class ResultFileError(UserError):
     """A per-case result file that cannot be trusted (unreadable, edited, forged or mislabelled)."""
 
 
@@ -104,15 +105,15 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
     built stops the run with a ``ComponentError`` and no case starts.
     """
     if not cases:
-        raise ValueError("no cases to evaluate (the case set is empty)")
+        raise UserError("no cases to evaluate (the case set is empty)")
     ids = [c.id for c in cases]
     if len(set(ids)) != len(ids):
         dup = next(i for i in ids if ids.count(i) > 1)
-        raise ValueError(f"case id {dup!r} appears twice in the case set")
+        raise UserError(f"case id {dup!r} appears twice in the case set")
     out.mkdir(parents=True, exist_ok=True)
     manifest = out / "config.json"
     if manifest.exists() and physics(json.loads(manifest.read_text()).get("config", {})) != physics(cfg.to_dict()):
-        raise ValueError(f"{str(out)!r} holds results of a different configuration; resume only with the same "
+        raise UserError(f"{str(out)!r} holds results of a different configuration; resume only with the same "
                          f"config, or pass a new --out")
     per_case = out / "cases"
     config = cfg.to_dict()

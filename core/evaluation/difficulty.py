@@ -17,6 +17,7 @@ from typing import Any
 
 from rodforesight.core.cases import InsertionCase
 from rodforesight.core.config import RunConfig, apply_override, build
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.paired import Stage2Variant, run_paired, success_table
 
 END_KEY = "task.rod.end.shape"
@@ -33,9 +34,9 @@ class DifficultyPlan:
 
     def __post_init__(self) -> None:
         if not self.ends or not self.sensing:
-            raise ValueError("a difficulty sweep needs at least one rod end and one sensing profile")
+            raise UserError("a difficulty sweep needs at least one rod end and one sensing profile")
         if any(not (n >= 0) for n in self.noise):
-            raise ValueError(f"noise levels {list(self.noise)} must all be >= 0")
+            raise UserError(f"noise levels {list(self.noise)} must all be >= 0")
 
     def variants(self) -> tuple[Stage2Variant, ...]:
         """``straight``, ``noisy-expert`` at each noise level, ``expert``."""
@@ -62,7 +63,7 @@ def run_difficulty(cases: Sequence[InsertionCase], base: RunConfig, plan: Diffic
                    progress: bool = True) -> dict[str, Any]:
     """Run every cell (resuming finished cases), write ``difficulty.json``, ``difficulty.md`` and the plot."""
     if not cases:
-        raise ValueError("the difficulty sweep needs at least one case")
+        raise UserError("the difficulty sweep needs at least one case")
     out.mkdir(parents=True, exist_ok=True)
     variants = plan.variants()
     names = [v.name for v in variants]

@@ -19,6 +19,7 @@ import numpy as np
 
 from rodforesight.core.cases import InsertionCase
 from rodforesight.core.config import RunConfig, build, write_run_manifest
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.executors import is_failure, make_executor
@@ -109,7 +110,7 @@ def run_handoffs(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, comm
     from rodforesight.core.evaluation.campaign import case_inputs_hash
 
     if not cases:
-        raise ValueError("no cases to run (the case set is empty)")
+        raise UserError("no cases to run (the case set is empty)")
     out.mkdir(parents=True, exist_ok=True)
     per_case = out / "cases"
     per_case.mkdir(exist_ok=True)

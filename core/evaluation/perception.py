@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.views import case_task, straight_geometry
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.labels import HOLDER, HOLE, ROD
@@ -69,7 +70,7 @@ def perception_report(
     """
     reg = registry or get_registry()
     if frames < 1:
-        raise ValueError(f"frames={frames} must be >= 1")
+        raise UserError(f"frames={frames} must be >= 1")
     profiles = list(sensing or [cfg.perception.sensing])
     rng = np.random.default_rng(cfg.seed)
     regions = {
@@ -184,9 +185,9 @@ def bench_perception(
     with the product's ``speedup`` over it.
     """
     if repeats < 1:
-        raise ValueError(f"repeats={repeats} must be >= 1")
+        raise UserError(f"repeats={repeats} must be >= 1")
     if not cases:
-        raise ValueError("bench_perception needs at least one case")
+        raise UserError("bench_perception needs at least one case")
     reg = registry or get_registry()
     rng = np.random.default_rng(cfg.seed)
     samples = [(c, g) for c in cases for g in (c.initial_g, handoff_sample(rng))]

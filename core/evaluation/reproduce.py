@@ -24,6 +24,7 @@ from typing import Any
 
 from rodforesight.core.cases import InsertionCase, load_cases
 from rodforesight.core.config import RunConfig, apply_override, build, versions
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.paired import (
     Stage2Variant,
     overall_success,
@@ -202,7 +203,7 @@ def check_weights(profile: str, weights: dict[str, str]) -> None:
     for key in ("policy", "gru", "one_stage", "bc", "transformer", "diameters_policy", "diameters_gru"):
         path = weights.get(key)
         if path and not Path(path).exists():
-            raise ValueError(f"--{key.replace('_', '-')}-weights {path!r} does not exist")
+            raise UserError(f"--{key.replace('_', '-')}-weights {path!r} does not exist")
 
 
 def _row_config(base: dict[str, Any], row: Row) -> RunConfig:
@@ -301,10 +302,10 @@ def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weig
     check_weights(profile, weights)
     unknown = [r for r in only if r not in row_names()]
     if unknown:
-        raise ValueError(f"--only {unknown[0]!r} is not a row; rows: {', '.join(row_names())}")
+        raise UserError(f"--only {unknown[0]!r} is not a row; rows: {', '.join(row_names())}")
     bad = [v for v in only_variants if v not in CONTROLLERS]
     if bad:
-        raise ValueError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join(CONTROLLERS)}")
+        raise UserError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join(CONTROLLERS)}")
     available = {ws: controllers(profile, weights, weight_set=ws) for ws in {r.weight_set for r in ROWS}}
     out.mkdir(parents=True, exist_ok=True)
     reports: dict[str, Any] = {}

@@ -6,6 +6,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from math import comb
 
+from rodforesight.core.errors import UserError
+
 
 @dataclass(frozen=True)
 class McNemarResult:
@@ -30,7 +32,7 @@ def exact_binomial_two_sided(k: int, n: int) -> float:
     the sum of the probabilities of all outcomes no more likely than the observed one.
     """
     if n < 0 or not 0 <= k <= n:
-        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+        raise UserError(f"need 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return 1.0
     tail = sum(comb(n, i) for i in range(min(k, n - k) + 1)) / 2.0**n
@@ -40,7 +42,7 @@ def exact_binomial_two_sided(k: int, n: int) -> float:
 def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> McNemarResult:
     """Exact paired McNemar test of two controllers' per-case successes (same cases, same order)."""
     if len(a) != len(b):
-        raise ValueError(f"paired outcomes must have equal length, got {len(a)} and {len(b)}")
+        raise UserError(f"paired outcomes must have equal length, got {len(a)} and {len(b)}")
     a_only = sum(bool(x) and not bool(y) for x, y in zip(a, b, strict=True))
     b_only = sum(bool(y) and not bool(x) for x, y in zip(a, b, strict=True))
     both = sum(bool(x) and bool(y) for x, y in zip(a, b, strict=True))

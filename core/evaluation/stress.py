@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from rodforesight.core.cases import InsertionCase
+from rodforesight.core.errors import UserError
 from rodforesight.core.task import TaskSpec
 
 __all__ = ["ACTION_FAULTS", "FaultRow", "StressReport", "run_stress", "table"]
@@ -276,7 +277,7 @@ def _library_cli(argv: Sequence[str]) -> int:
     path = argv[-1] if argv[0] == "cases" else argv[argv.index("--cases") + 1]
     try:
         if not cases_from_obj(load_json_checked(path, "case file"), source=path):
-            raise ValueError(f"case file {path!r} holds no cases")
+            raise UserError(f"case file {path!r} holds no cases")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -409,7 +410,7 @@ def run_stress(steps: int = 10_000, backends: Sequence[str] | None = None, seed:
         warnings.simplefilter("ignore")
         names = list(backends or get_registry().names("backends"))
     if not names:
-        raise ValueError("no backends to stress")
+        raise UserError("no backends to stress")
     if shares is None:
         others = [n for n in names if n != "cosserat"]
         shares = {n: (0.9 if n == "cosserat" else 0.1 / len(others)) if "cosserat" in names and others

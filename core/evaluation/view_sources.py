@@ -17,6 +17,7 @@ import numpy as np
 
 from rodforesight.core.cases import InsertionCase, load_cases
 from rodforesight.core.config import RunConfig, build
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.campaign import load_result_record
 from rodforesight.core.rollout.trace import load_trace, save_trace
 
@@ -47,22 +48,22 @@ def case_sources(target: str | Path, case_ids: list[str] | None = None) -> list[
     p = Path(target)
     if p.is_file():
         if p.parent.name != "cases" or not (p.parent.parent / "config.json").is_file():
-            raise ValueError(f"{str(p)!r} is not a case result of a run folder (expected RUN/cases/ID.json beside "
+            raise UserError(f"{str(p)!r} is not a case result of a run folder (expected RUN/cases/ID.json beside "
                              "RUN/config.json)")
         if case_ids:
-            raise ValueError("--case selects cases of a run folder; a case file names its case already")
+            raise UserError("--case selects cases of a run folder; a case file names its case already")
         return [CaseSource(p.parent.parent, p.stem)]
     if not p.is_dir():
-        raise ValueError(f"{str(p)!r} is neither a run folder nor a case result file")
+        raise UserError(f"{str(p)!r} is neither a run folder nor a case result file")
     if not (p / "config.json").is_file():
-        raise ValueError(f"{str(p)!r} is not a run folder (no config.json; rodforesight run and evaluate write one)")
+        raise UserError(f"{str(p)!r} is not a run folder (no config.json; rodforesight run and evaluate write one)")
     found = sorted(f.stem for f in (p / "cases").glob("*.json")) if (p / "cases").is_dir() else []
     if not found:
-        raise ValueError(f"{str(p)!r} holds no case results (cases/*.json)")
+        raise UserError(f"{str(p)!r} holds no case results (cases/*.json)")
     if case_ids:
         missing = [c for c in case_ids if c not in found]
         if missing:
-            raise ValueError(f"case {missing[0]!r} is not in {str(p)!r}; it holds {', '.join(found)}")
+            raise UserError(f"case {missing[0]!r} is not in {str(p)!r}; it holds {', '.join(found)}")
         found = list(case_ids)
     return [CaseSource(p, c) for c in found]
 
@@ -72,9 +73,9 @@ def run_config(run_dir: Path) -> dict[str, Any]:
     try:
         doc = json.loads((run_dir / "config.json").read_text())
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{run_dir / 'config.json'}: not readable ({exc})") from None
+        raise UserError(f"{run_dir / 'config.json'}: not readable ({exc})") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("config"), dict):
-        raise ValueError(f"{run_dir / 'config.json'}: holds no resolved config")
+        raise UserError(f"{run_dir / 'config.json'}: holds no resolved config")
     return doc["config"]
 
 
@@ -102,7 +103,7 @@ def resimulate(source: CaseSource, config: dict[str, Any], result: dict[str, Any
     cfg = build(RunConfig, config)
     candidates = find_case(source.case_id)
     if not candidates:
-        raise ValueError(f"case {source.case_id!r} of {str(source.run_dir)!r} has no trace and is not a committed "
+        raise UserError(f"case {source.case_id!r} of {str(source.run_dir)!r} has no trace and is not a committed "
                          "case; run it again with --view to record one")
     want = np.array([s["true_g"] for s in result.get("steps") or []], dtype=float)
     for case in candidates:
@@ -112,7 +113,7 @@ def resimulate(source: CaseSource, config: dict[str, Any], result: dict[str, Any
             trace = again.snapshots["trace"]
             save_trace(trace, source.trace_path)
             return trace
-    raise ValueError(f"re-simulating case {source.case_id!r} did not reproduce its recorded steps (another "
+    raise UserError(f"re-simulating case {source.case_id!r} did not reproduce its recorded steps (another "
                      "machine or code version); run it again with --view to record a trace")
 
 

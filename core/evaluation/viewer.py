@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, straight_pose, tilt_error
 from rodforesight.core.labels import LABEL_COLOURS, LABELS
 from rodforesight.core.rollout.trace import DEPTH_UNIT_MM, VIEWS
@@ -113,7 +114,7 @@ def write_recording(result: dict, trace: dict[str, np.ndarray] | None, path: str
     length = float(task.get("rod", {}).get("length_mm", 100.0))
     n_points = len(steps) + 1
     if trace is not None and len(trace["g"]) != n_points:
-        raise ValueError(f"the trace of {result.get('case_id')!r} has {len(trace['g'])} time points, the result "
+        raise UserError(f"the trace of {result.get('case_id')!r} has {len(trace['g'])} time points, the result "
                          f"{n_points}: they are not of the same episode")
     radius = float(trace["radius_mm"]) if trace is not None else 0.5 * float(task.get("rod", {}).get("diameter_mm", 4))
     rec = rr.RecordingStream(application_id, recording_id=f"{result.get('case_id', 'case')}")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.viewer import decision_times, tip_xyz
 from rodforesight.core.geometry import radial_error, straight_pose, tilt_error
 from rodforesight.core.labels import LABEL_COLOURS
@@ -35,7 +36,7 @@ def write_still(result: dict, trace: dict[str, np.ndarray], path: str | Path, co
     n = len(steps) + 1
     t = default_time(result) if t is None else int(t)
     if not 0 <= t < n:
-        raise ValueError(f"time point {t} is not in the episode (0 to {n - 1})")
+        raise UserError(f"time point {t} is not in the episode (0 to {n - 1})")
     task = config.get("task", {})
     hole = task.get("hole", {})
     length = float(task.get("rod", {}).get("length_mm", 100.0))

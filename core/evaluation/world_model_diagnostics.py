@@ -41,6 +41,7 @@ import numpy as np
 
 from rodforesight.core.config import Component, RunConfig, build, versions
 from rodforesight.core.data.store import PHASES, SPLITS, DemoStore, DemoView
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.policy import Frame, context_for, frames_for, select_chunk
 from rodforesight.core.progress import progress_bar
@@ -77,9 +78,9 @@ class ModelSpec:
 
     def __post_init__(self) -> None:
         if not self.label:
-            raise ValueError("a world model to diagnose needs a label")
+            raise UserError("a world model to diagnose needs a label")
         if (self.component is None) == (self.instance is None):
-            raise ValueError(f"world model {self.label!r}: give a component or an instance, not both or neither")
+            raise UserError(f"world model {self.label!r}: give a component or an instance, not both or neither")
 
 
 def parse_model_spec(spec: str) -> ModelSpec:
@@ -94,7 +95,7 @@ def parse_model_spec(spec: str) -> ModelSpec:
     if not sep or ":" in label:
         label, rest = "", text
     if not rest.partition(":")[0].strip():
-        raise ValueError(f"world model {spec!r} names no world model; expected [LABEL=]NAME[:k=v,...]")
+        raise UserError(f"world model {spec!r} names no world model; expected [LABEL=]NAME[:k=v,...]")
     component = parse_component(rest, f"world model {spec!r}")
     return ModelSpec(label.strip() or rest.strip(), component)
 
@@ -182,16 +183,16 @@ def open_branch_store(path: str | Path) -> DemoStore:
     p = Path(path)
     p = p / "branches.zarr" if (p / "branches.zarr").exists() else p
     if not p.exists():
-        raise ValueError(f"--branches {str(path)!r}: no branch store there (expected DIR/branches.zarr, "
+        raise UserError(f"--branches {str(path)!r}: no branch store there (expected DIR/branches.zarr, "
                          "written by `rodforesight branches`)")
     if not (p / "zarr.json").exists():
-        raise ValueError(f"--branches {str(path)!r}: no branch store there (no branches.zarr and no zarr.json; "
+        raise UserError(f"--branches {str(path)!r}: no branch store there (no branches.zarr and no zarr.json; "
                          "expected the output folder of `rodforesight branches`)")
     store = DemoStore.open(p)
     k = int(store.schema.get("candidates", 1))
     if k < 2:
         store.close()
-        raise ValueError(f"--branches {str(path)!r} is a demonstration store (candidates={k}), not a matched-branch "
+        raise UserError(f"--branches {str(path)!r} is a demonstration store (candidates={k}), not a matched-branch "
                          "store: make one with `rodforesight branches --data DIR --policy CKPT --out DIR`")
     return store
 
@@ -230,9 +231,9 @@ def load_branches(path: str | Path, split: str | None = "val", limit: int | None
     canonical order; each trajectory's material and grasp lever come from ``demo_case`` of the store's
     config. An empty selection is an error."""
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
-        raise ValueError(f"limit={limit!r} must be an integer >= 1")
+        raise UserError(f"limit={limit!r} must be an integer >= 1")
     if split is not None and split not in SPLITS:
-        raise ValueError(f"split={split!r} is not allowed; allowed: {', '.join(SPLITS)}")
+        raise UserError(f"split={split!r} is not allowed; allowed: {', '.join(SPLITS)}")
     store = open_branch_store(path)
     try:
         view = store.view(split=split)
@@ -240,7 +241,7 @@ def load_branches(path: str | Path, split: str | None = "val", limit: int | None
         if n_split == 0:
             counts = store.counts()["split"]
             have = ", ".join(f"{s} {n}" for s, n in counts.items())
-            raise ValueError(f"--branches {str(store.path)!r}: split {split!r} has no panels ({have}); "
+            raise UserError(f"--branches {str(store.path)!r}: split {split!r} has no panels ({have}); "
                              "choose another with --split")
         view = DemoView(store, view.rows[:limit]).load()
         notes: list[str] = []
@@ -302,7 +303,7 @@ def build_world_model(spec: ModelSpec) -> Any:
         return spec.instance
     comp = build(Component, spec.component, "world_model")
     if comp.type == "none":
-        raise ValueError(f"world model {spec.label!r}: 'none' predicts nothing; the baseline without a world "
+        raise UserError(f"world model {spec.label!r}: 'none' predicts nothing; the baseline without a world "
                          "model (candidate 0) is always reported")
     return create("world_models", comp, "world_model", get_registry())
 
@@ -330,7 +331,7 @@ def predict_panels(model: Any, bs: BranchSet, *, label: str = "model", progress:
                 model.reset(context_for(model, context))
             y = np.asarray(model.predict(frames_for(model, p.frames_of(i)), p.actions[i].copy()), dtype=float)
             if y.shape != (k, h + 1, 5):
-                raise ValueError(f"world model {label!r} predicted shape {y.shape}, expected {(k, h + 1, 5)}")
+                raise UserError(f"world model {label!r} predicted shape {y.shape}, expected {(k, h + 1, 5)}")
             out[i] = y
             bar.update(1)
     return out
@@ -453,7 +454,7 @@ def select_with(selector: Any, pred: np.ndarray, actions: np.ndarray, eligible: 
     for i in np.flatnonzero(eligible):
         c = int(selector.select(pred[i], actions[i], execute))
         if not 0 <= c < k:
-            raise ValueError(f"the selector picked candidate {c}; expected 0..{k - 1}")
+            raise UserError(f"the selector picked candidate {c}; expected 0..{k - 1}")
         out[i] = c
     return out
 
@@ -470,11 +471,11 @@ def diagnose_world_models(branches: str | Path, models: Sequence[ModelSpec], out
     """
     labels = [m.label for m in models]
     if not models:
-        raise ValueError("name at least one world model to diagnose")
+        raise UserError("name at least one world model to diagnose")
     if len(set(labels)) != len(labels):
-        raise ValueError(f"world model labels must be unique, got {labels}; name them LABEL=SPEC")
+        raise UserError(f"world model labels must be unique, got {labels}; name them LABEL=SPEC")
     if BASELINE in labels:
-        raise ValueError(f"{BASELINE!r} is the baseline's label; choose another")
+        raise UserError(f"{BASELINE!r} is the baseline's label; choose another")
     selector = dict(selector or {"type": "paper", "options": {}})
     open_branch_store(branches).close()  # a missing or foreign store is named before any model loads
     sel = create("selectors", build(Component, selector, "selector"), "selector", get_registry())
@@ -490,7 +491,7 @@ def diagnose_world_models(branches: str | Path, models: Sequence[ModelSpec], out
     k, h = p.actions.shape[1:3]
     execute = s2.execute if execute is None else int(execute)
     if not 1 <= execute <= h:
-        raise ValueError(f"execute={execute} must lie in [1, horizon={h}]")
+        raise UserError(f"execute={execute} must lie in [1, horizon={h}]")
     true = p.true_g
     eligible = p.valid_through(execute).all(axis=1)
     oracle = np.full(len(p), -1, dtype=np.int64)

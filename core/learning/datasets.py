@@ -15,6 +15,7 @@ import torch
 from torch.utils.data import Dataset
 
 from rodforesight.core.data.store import DemoView
+from rodforesight.core.errors import UserError
 
 FIELDS = ("frames", "actions", "phase", "action_valid")
 _DTYPES = {"frames": torch.uint8, "actions": torch.float32, "phase": torch.int64, "action_valid": torch.uint8,
@@ -29,11 +30,11 @@ class DemoDataset(Dataset):
                  max_memory_mb: float = 2048.0) -> None:
         unknown = [f for f in fields if f not in _DTYPES]
         if unknown:
-            raise ValueError(f"field {unknown[0]!r} is not a sample field; allowed: {', '.join(_DTYPES)}")
+            raise UserError(f"field {unknown[0]!r} is not a sample field; allowed: {', '.join(_DTYPES)}")
         self.fields = tuple(fields)
         if limit is not None:
             if limit < 1:
-                raise ValueError(f"limit={limit} must be >= 1")
+                raise UserError(f"limit={limit} must be >= 1")
             view = type(view)(view.store, view.rows[:limit])
         self.view = view
         per_sample = sum(int(np.prod(view.store._arrays[f].shape[1:])) * np.dtype(view.store._arrays[f].dtype).itemsize
@@ -79,7 +80,7 @@ def phase_balanced_weights(phase: np.ndarray) -> np.ndarray:
     parts of long trajectories are seen as often as their transition part."""
     phase = np.asarray(phase).reshape(-1)
     if phase.size == 0:
-        raise ValueError("phase sampling needs at least one sample")
+        raise UserError("phase sampling needs at least one sample")
     w = np.empty(len(phase))
     for p in np.unique(phase):
         m = phase == p

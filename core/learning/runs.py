@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.learning.trainer import check_resume, train_on_store
 
 
@@ -24,7 +25,7 @@ def train_runs(build: Callable[..., Any], probe: Any, data: str | Path, out: str
     from the beginning, and a folder in which no run has one is refused. Returns the runs' summaries and the
     best run's index (also written to ``OUT/<prefix>s.json``)."""
     if runs < 1:
-        raise ValueError(f"{runs} runs: at least one is needed")
+        raise UserError(f"{runs} runs: at least one is needed")
     out = Path(out)
     seeds = [int(probe.config.seed) + r for r in range(runs)]
     models = [probe] + [build(seed=seed) for seed in seeds[1:]]

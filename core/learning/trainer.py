@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from rodforesight.core.errors import UserError
+
 from ..progress import progress_bar
 from .checkpoint import (
     CheckpointError,
@@ -85,18 +87,18 @@ class TrainerConfig:
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "save_every_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"trainer.{name}={getattr(self, name)} must be >= 1")
+                raise UserError(f"trainer.{name}={getattr(self, name)} must be >= 1")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
-            raise ValueError(f"device={self.device!r}; allowed: auto, cpu, cuda")
+            raise UserError(f"device={self.device!r}; allowed: auto, cpu, cuda")
         if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"ema_decay={self.ema_decay} must lie in [0, 1)")
+            raise UserError(f"ema_decay={self.ema_decay} must lie in [0, 1)")
 
     def resolved_device(self) -> torch.device:
         """``auto`` -> CUDA when available, else CPU; asking for CUDA without one is an error."""
         if self.device == "auto":
             return torch.device("cuda" if torch.cuda.is_available() else "cpu")
         if self.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"device={self.device!r} was asked for but torch sees no CUDA device "
+            raise UserError(f"device={self.device!r} was asked for but torch sees no CUDA device "
                              f"(torch {torch.__version__}); use --device cpu or auto")
         return torch.device(self.device)
 
@@ -142,7 +144,7 @@ def epoch_order(seed: int, epoch: int, n: int, weights: np.ndarray | None = None
         return rng.permutation(n)
     w = np.asarray(weights, dtype=float)
     if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not w.sum() > 0:
-        raise ValueError(f"sample weights must be {n} finite non-negative values with a positive sum")
+        raise UserError(f"sample weights must be {n} finite non-negative values with a positive sum")
     return rng.choice(n, size=n, replace=True, p=w / w.sum())
 
 
@@ -153,7 +155,7 @@ class Trainer:
                  out: str | Path, *, data_hash: str = "", manifest: dict[str, Any] | None = None,
                  log: Callable[[str], None] = print) -> None:
         if len(train) < 1:
-            raise ValueError("the training split has no samples")
+            raise UserError("the training split has no samples")
         self.cfg = cfg
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -371,7 +373,7 @@ def open_demo_store(data: str | Path):
             p = p / name
             break
     if not p.exists():
-        raise ValueError(f"--data {str(data)!r}: no data set there (expected DIR/demos.zarr or DIR/branches.zarr)")
+        raise UserError(f"--data {str(data)!r}: no data set there (expected DIR/demos.zarr or DIR/branches.zarr)")
     return DemoStore.open(p)
 
 

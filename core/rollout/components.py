@@ -14,6 +14,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from rodforesight.core.config import COMPONENT_KINDS, Component, ConfigError, RunConfig, build
+from rodforesight.core.errors import UserError
 from rodforesight.core.registry import PluginError, get_registry
 from rodforesight.core.weights import component_weights
 
@@ -24,7 +25,7 @@ _CHECKED: set[str] = set()
 ComponentRef = tuple[str, "Component | Mapping[str, Any]", str]
 
 
-class ComponentError(ValueError):
+class ComponentError(UserError):
     """A configured component that cannot be built: a weight file that is missing, truncated, forged or
     made for another model, or options the component itself refuses; the message names the slot, the
     component and the cause (the loader's message names the file)."""

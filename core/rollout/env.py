@@ -48,6 +48,7 @@ from gymnasium import spaces
 from rodforesight.core.backend import RodBackend, RodState, StepInfo
 from rodforesight.core.cases import InsertionCase, find_case, load_cases
 from rodforesight.core.config import Component
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import Geometry, radial_error, tilt_error
 from rodforesight.core.labels import LABEL_COLOURS, N_LABELS
 from rodforesight.core.registry import get_registry
@@ -110,12 +111,12 @@ class InsertionEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode={render_mode!r} is not allowed; allowed: None, 'rgb_array'")
+            raise UserError(f"render_mode={render_mode!r} is not allowed; allowed: None, 'rgb_array'")
         self.render_mode = render_mode
         if stage not in (1, 2):
-            raise ValueError(f"stage={stage!r} is not allowed; allowed: 1, 2")
+            raise UserError(f"stage={stage!r} is not allowed; allowed: 1, 2")
         if not isinstance(resolution, int) or not 8 <= resolution <= 1024:
-            raise ValueError(f"resolution={resolution!r} must be an integer in [8, 1024]")
+            raise UserError(f"resolution={resolution!r} must be an integer in [8, 1024]")
         self.task = task or TaskSpec()
         reg = registry or get_registry()
         # validated options, role checked: the registry's one option-building path
@@ -208,7 +209,7 @@ class InsertionEnv(gym.Env):
         params = inspect.signature(self.renderer.render).parameters.values()
         takes = {p.name for p in params} | ({"*"} if any(p.kind is p.VAR_KEYWORD for p in params) else set())
         if args and "*" not in takes and set(args) - takes:
-            raise ValueError(f"renderer {self.names['renderer']!r} does not draw a face out of square with the bore; "
+            raise UserError(f"renderer {self.names['renderer']!r} does not draw a face out of square with the bore; "
                              "set task.hole.perpendicularity_mm=0 to run it")
         return args
 
@@ -243,7 +244,7 @@ class InsertionEnv(gym.Env):
             return self.cases[int(self.np_random.integers(len(self.cases)))]
         if isinstance(spec, str):
             return find_case(self.cases, spec)
-        raise ValueError(f"options['case']={spec!r} must be an InsertionCase or a case id")
+        raise UserError(f"options['case']={spec!r} must be an InsertionCase or a case id")
 
     # --- Gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -252,10 +253,10 @@ class InsertionEnv(gym.Env):
         options = dict(options or {})
         unknown = set(options) - {"case", "stage", "state"}
         if unknown:
-            raise ValueError(f"reset options {sorted(unknown)} are unknown; allowed: case, stage, state")
+            raise UserError(f"reset options {sorted(unknown)} are unknown; allowed: case, stage, state")
         stage = options.get("stage", self.default_stage)
         if stage not in (1, 2):
-            raise ValueError(f"options['stage']={stage!r} is not allowed; allowed: 1, 2")
+            raise UserError(f"options['stage']={stage!r} is not allowed; allowed: 1, 2")
         self.stage = stage
         self.case = self._pick_case(options.get("case"))
         start = options.get("state")

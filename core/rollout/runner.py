@@ -17,6 +17,7 @@ import numpy as np
 
 from rodforesight.core.backend import StepInfo
 from rodforesight.core.cases import InsertionCase
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.policy import (
     ChunkPolicy,
@@ -244,7 +245,7 @@ def choose_chunk(world_model: WorldModel, selector: ChunkSelector, history: list
         index = selector.select(predicted, chunks, execute)
     index = int(index)
     if not 0 <= index < len(chunks):
-        raise ValueError(f"selector {type(selector).__name__} chose chunk {index} of {len(chunks)}")
+        raise UserError(f"selector {type(selector).__name__} chose chunk {index} of {len(chunks)}")
     return index, predicted, spread
 
 

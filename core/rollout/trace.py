@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from rodforesight.core.cases import InsertionCase
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame
 
 VIEWS = ("side", "wrist")
@@ -96,7 +97,7 @@ def _aligned(frames: list[dict[str, Any]], steps: list[Any]) -> list[int]:
         while j < len(frames) and (frames[j]["g"] is None or not np.array_equal(frames[j]["g"], target)):
             j += 1
         if j >= len(frames):
-            raise ValueError(f"the trace holds no frame for step {i} (true g {target.tolist()})")
+            raise UserError(f"the trace holds no frame for step {i} (true g {target.tolist()})")
         out.append(j)
         j += 1
     return out
@@ -114,7 +115,7 @@ def trace_arrays(frames: list[dict[str, Any]], steps: list[Any]) -> dict[str, np
     ``labels [M, 2, H, W]`` (uint8) and ``depth [M, 2, H, W]`` (uint16, :data:`DEPTH_UNIT_MM`).
     """
     if not frames:
-        raise ValueError("the trace is empty (the plant was never reset)")
+        raise UserError("the trace is empty (the plant was never reset)")
     index = [0, *_aligned(frames, steps)]
     picked = [frames[i] for i in index]
     image_index = np.full(len(picked), -1, dtype=np.int32)
@@ -159,8 +160,8 @@ def load_trace(path: str | Path) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable trace ({exc})") from None
+        raise UserError(f"{path}: not a readable trace ({exc})") from None
     missing = {"centreline", "g", "estimate", "image_index", "labels", "depth"} - set(arrays)
     if missing:
-        raise ValueError(f"{path}: not a trace (no {sorted(missing)[0]!r})")
+        raise UserError(f"{path}: not a trace (no {sorted(missing)[0]!r})")
     return arrays

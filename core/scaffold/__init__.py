@@ -11,6 +11,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.hookspecs import API_VERSION
 
 from .templates import KINDS
@@ -31,7 +32,7 @@ class PluginNames:
     def of(cls, name: str) -> PluginNames:
         """The names of plugin ``name`` (lower case, digits, single hyphens: ``my-model``)."""
         if not NAME.match(name):
-            raise ValueError(f"plugin name {name!r} must be lower-case words of letters and digits joined by single "
+            raise UserError(f"plugin name {name!r} must be lower-case words of letters and digits joined by single "
                              "hyphens, starting with a letter, e.g. 'my-model'")
         dist = name if name.startswith("rodforesight-") else f"rodforesight-{name}"
         prefix = "".join(part.capitalize() for part in name.split("-"))
@@ -51,11 +52,11 @@ def write_plugin(kind: str, name: str, out: str | Path = ".") -> Path:
 
     The folder must not exist yet (nothing is overwritten)."""
     if kind not in KINDS:
-        raise ValueError(f"plugin kind {kind!r} is unknown; allowed: {', '.join(KINDS)}")
+        raise UserError(f"plugin kind {kind!r} is unknown; allowed: {', '.join(KINDS)}")
     names = PluginNames.of(name)
     root = Path(out) / names.distribution
     if root.exists():
-        raise ValueError(f"{str(root)!r} exists already; choose another --out or name")
+        raise UserError(f"{str(root)!r} exists already; choose another --out or name")
     for rel, text in KINDS[kind].items():
         path = root / render(rel, names)
         path.parent.mkdir(parents=True, exist_ok=True)

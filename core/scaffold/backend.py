@@ -11,6 +11,8 @@ OPTIONS = '''"""The options a run configuration may set under ``backend.options`
 
 from dataclasses import dataclass
 
+from rodforesight.sdk import UserError
+
 
 @dataclass(frozen=True)
 class {{Prefix}}Options:
@@ -20,7 +22,7 @@ class {{Prefix}}Options:
 
     def __post_init__(self) -> None:
         if not self.base or self.base == "{{name}}":
-            raise ValueError(f"base={self.base!r} must name another registered backend")
+            raise UserError(f"base={self.base!r} must name another registered backend")
 '''
 
 BACKEND = '''"""The backend: every call goes to the ``base`` backend; replace the methods with your own physics."""

@@ -12,7 +12,7 @@ OPTIONS = '''"""The network's configuration and the options a run configuration 
 from dataclasses import dataclass
 from typing import ClassVar
 
-from rodforesight.sdk import LearnedOptions, NetworkConfig
+from rodforesight.sdk import LearnedOptions, NetworkConfig, UserError
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class {{Prefix}}Options(LearnedOptions):
     def __post_init__(self) -> None:
         super().__post_init__()
         if not self.spread >= 0:
-            raise ValueError(f"spread={self.spread!r} must be >= 0")
+            raise UserError(f"spread={self.spread!r} must be >= 0")
 '''
 
 MODELING = '''"""The network: the mask encoder's condition to one chunk, regressed on the demonstrations."""

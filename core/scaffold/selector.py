@@ -11,6 +11,8 @@ OPTIONS = '''"""The options a run configuration may set under ``selector.options
 
 from dataclasses import dataclass
 
+from rodforesight.sdk import UserError
+
 
 @dataclass(frozen=True)
 class {{Prefix}}Options:
@@ -20,7 +22,7 @@ class {{Prefix}}Options:
 
     def __post_init__(self) -> None:
         if not self.tilt_weight >= 0:
-            raise ValueError(f"tilt_weight={self.tilt_weight!r} must be >= 0")
+            raise UserError(f"tilt_weight={self.tilt_weight!r} must be >= 0")
 '''
 
 SELECTOR = '''"""The selector: radial error plus weighted tilt of the geometry predicted after the executed prefix."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.task import Stage2Spec
 
 ENCODERS = ("cnn", "resnet18")
@@ -76,55 +77,55 @@ class DiffusionConfig:
         for name in positive:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"diffusion.{name}={v!r} must be an integer >= 1")
+                raise UserError(f"diffusion.{name}={v!r} must be an integer >= 1")
         if self.profile not in PROFILES and self.profile != "custom":
-            raise ValueError(f"diffusion.profile={self.profile!r}; allowed: {', '.join(PROFILES)}, custom")
+            raise UserError(f"diffusion.profile={self.profile!r}; allowed: {', '.join(PROFILES)}, custom")
         if self.encoder not in ENCODERS:
-            raise ValueError(f"diffusion.encoder={self.encoder!r}; allowed: {', '.join(ENCODERS)}")
+            raise UserError(f"diffusion.encoder={self.encoder!r}; allowed: {', '.join(ENCODERS)}")
         if self.beta_schedule not in SCHEDULES:
-            raise ValueError(f"diffusion.beta_schedule={self.beta_schedule!r}; allowed: {', '.join(SCHEDULES)}")
+            raise UserError(f"diffusion.beta_schedule={self.beta_schedule!r}; allowed: {', '.join(SCHEDULES)}")
         if self.prediction_type not in PREDICTIONS:
-            raise ValueError(f"diffusion.prediction_type={self.prediction_type!r}; allowed: epsilon")
+            raise UserError(f"diffusion.prediction_type={self.prediction_type!r}; allowed: epsilon")
         if self.kernel_size % 2 == 0:
-            raise ValueError(f"diffusion.kernel_size={self.kernel_size} must be odd")
+            raise UserError(f"diffusion.kernel_size={self.kernel_size} must be odd")
         if not self.unet_channels or any(c < 1 or c % self.n_groups for c in self.unet_channels):
-            raise ValueError(f"diffusion.unet_channels={self.unet_channels} must be non-empty multiples of "
+            raise UserError(f"diffusion.unet_channels={self.unet_channels} must be non-empty multiples of "
                              f"n_groups={self.n_groups}")
         if self.encoder == "cnn" and (not self.encoder_channels
                                       or any(c < 1 or c % self.n_groups for c in self.encoder_channels)):
-            raise ValueError(f"diffusion.encoder_channels={self.encoder_channels} must be non-empty multiples "
+            raise UserError(f"diffusion.encoder_channels={self.encoder_channels} must be non-empty multiples "
                              f"of n_groups={self.n_groups}")
         if self.encoder == "cnn" and self.image_size % 2 ** len(self.encoder_channels):
-            raise ValueError(f"diffusion.image_size={self.image_size} must be divisible by "
+            raise UserError(f"diffusion.image_size={self.image_size} must be divisible by "
                              f"2**len(encoder_channels)={2 ** len(self.encoder_channels)}")
         if self.horizon % 2 ** (len(self.unet_channels) - 1):
-            raise ValueError(f"diffusion.horizon={self.horizon} must be divisible by "
+            raise UserError(f"diffusion.horizon={self.horizon} must be divisible by "
                              f"2**(len(unet_channels)-1)={2 ** (len(self.unet_channels) - 1)}")
         if self.num_inference_steps > self.num_train_timesteps:
-            raise ValueError(f"diffusion.num_inference_steps={self.num_inference_steps} exceeds "
+            raise UserError(f"diffusion.num_inference_steps={self.num_inference_steps} exceeds "
                              f"num_train_timesteps={self.num_train_timesteps}")
         if len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim:
-            raise ValueError(f"diffusion.action_low/high need {self.action_dim} values each")
+            raise UserError(f"diffusion.action_low/high need {self.action_dim} values each")
         if any(lo > hi for lo, hi in zip(self.action_low, self.action_high, strict=True)):
-            raise ValueError(f"diffusion.action_low={self.action_low} exceeds action_high={self.action_high}")
+            raise UserError(f"diffusion.action_low={self.action_low} exceeds action_high={self.action_high}")
         if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"diffusion.ema_decay={self.ema_decay} must lie in [0, 1)")
+            raise UserError(f"diffusion.ema_decay={self.ema_decay} must lie in [0, 1)")
         for name in ("lr", "grad_clip"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"diffusion.{name}={getattr(self, name)} must be > 0")
+                raise UserError(f"diffusion.{name}={getattr(self, name)} must be > 0")
         if self.weight_decay < 0:
-            raise ValueError(f"diffusion.weight_decay={self.weight_decay} must be >= 0")
+            raise UserError(f"diffusion.weight_decay={self.weight_decay} must be >= 0")
 
     @classmethod
     def from_profile(cls, profile: str = "compact", **overrides: Any) -> DiffusionConfig:
         """The named profile with ``overrides`` applied (an override marks it ``custom`` only if it
         changes the architecture; training settings such as ``epochs`` keep the profile's name)."""
         if profile not in PROFILES:
-            raise ValueError(f"profile={profile!r} is unknown; allowed: {', '.join(PROFILES)}")
+            raise UserError(f"profile={profile!r} is unknown; allowed: {', '.join(PROFILES)}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(overrides) - known)
         if unknown:
-            raise ValueError(f"diffusion option {unknown[0]!r} is unknown; allowed: {', '.join(sorted(known))}")
+            raise UserError(f"diffusion option {unknown[0]!r} is unknown; allowed: {', '.join(sorted(known))}")
         base = cls(**PROFILES[profile])
         cfg = replace(base, **overrides)
         if cfg.architecture() != base.architecture() and "profile" not in overrides:
@@ -137,7 +138,7 @@ class DiffusionConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"diffusion config key {unknown[0]!r} is unknown")
+            raise UserError(f"diffusion config key {unknown[0]!r} is unknown")
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -193,7 +194,7 @@ class DiffusionPolicyOptions:
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
-            raise ValueError(f"profile={self.profile!r}; allowed: {', '.join(PROFILES)}")
+            raise UserError(f"profile={self.profile!r}; allowed: {', '.join(PROFILES)}")
         from rodforesight.sdk.options import check_device
 
         check_device(self.device, self.threads)

@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from rodforesight.core.errors import UserError
+
 from .configuration import DiffusionConfig
 
 # --------------------------------------------------------------------------- noise schedule and DDIM
@@ -314,7 +316,7 @@ class _PackedConv:
 
     def __init__(self, conv: nn.Conv1d) -> None:
         if conv.dilation != (1,) or conv.groups != 1 or conv.padding_mode != "zeros" or conv.bias is None:
-            raise ValueError("only plain zero-padded Conv1d layers with a bias can be packed")
+            raise UserError("only plain zero-padded Conv1d layers with a bias can be packed")
         w = conv.weight.detach()
         self.k, self.p, self.s = conv.kernel_size[0], int(conv.padding[0]), conv.stride[0]
         self.c_in, self.c_out = w.shape[1], w.shape[0]
@@ -349,7 +351,7 @@ class _PackedBlock:
         conv, gn, _ = block
         self.conv = _PackedConv(conv)
         if self.conv.s != 1 or 2 * self.conv.p != self.conv.k - 1:
-            raise ValueError("a conv block must keep the length (stride 1, padding kernel // 2)")
+            raise UserError("a conv block must keep the length (stride 1, padding kernel // 2)")
         self.groups, self.eps = gn.num_groups, gn.eps
         self.gamma, self.beta = gn.weight.detach().clone(), gn.bias.detach().clone()
 
@@ -371,7 +373,7 @@ class _PackedResBlock:
         self.c, self.offset = block.c_out, offset
         self.residual = None if isinstance(block.residual, nn.Identity) else _PackedConv(block.residual)
         if self.residual is not None and (self.residual.k, self.residual.s, self.residual.p) != (1, 1, 0):
-            raise ValueError("the residual of a FiLM block must be a 1x1 conv")
+            raise UserError("the residual of a FiLM block must be a 1x1 conv")
         conv = self.block1.conv
         self.centre = slice(conv.p * conv.c_in, (conv.p + 1) * conv.c_in)
 
@@ -395,7 +397,7 @@ class _PackedUpsample:
     def __init__(self, up: nn.ConvTranspose1d) -> None:
         if (up.kernel_size, up.stride, up.padding, up.output_padding, up.dilation, up.groups) != (
                 (4,), (2,), (1,), (0,), (1,), 1) or up.bias is None:
-            raise ValueError("only ConvTranspose1d(kernel 4, stride 2, padding 1) with a bias can be packed")
+            raise UserError("only ConvTranspose1d(kernel 4, stride 2, padding 1) with a bias can be packed")
         w = up.weight.detach()  # [C_in, C_out, 4]
         zero = torch.zeros_like(w[:, :, 0])
         even = torch.cat([w[:, :, 3], w[:, :, 1], zero], 0)

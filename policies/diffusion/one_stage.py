@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.task import ONE_STAGE_BOUNDS, Stage2Spec, one_stage
 
 from .configuration import DiffusionConfig
@@ -69,7 +70,7 @@ class OneStageDiffusionPolicy(DiffusionPolicy):
         super()._check_spec()
         box = (tuple(self.spec.bounds.low), tuple(self.spec.bounds.high))
         if box != (tuple(self.config.action_low), tuple(self.config.action_high)):
-            raise ValueError(f"the one-stage network acts in the box low={list(self.config.action_low)}, "
+            raise UserError(f"the one-stage network acts in the box low={list(self.config.action_low)}, "
                              f"high={list(self.config.action_high)}; the task's Stage 2 box is low={list(box[0])}, "
                              f"high={list(box[1])} (a one-stage policy runs from the initial pose under the one-stage "
                              "task, ONE_STAGE_TASK: e.g. `rodforesight paired --variant NAME` or `reproduce`)")

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame
 from rodforesight.core.task import Stage2Spec, TaskSpec
 from rodforesight.sdk.frames import observation_frames
@@ -97,7 +98,7 @@ class DiffusionPolicy:
 
     def _check_spec(self) -> None:
         if self.spec.horizon != self.config.horizon or self.spec.history > self.config.history:
-            raise ValueError(f"the network predicts horizon={self.config.horizon} from history={self.config.history}"
+            raise UserError(f"the network predicts horizon={self.config.horizon} from history={self.config.history}"
                              f"; the task asks horizon={self.spec.horizon}, history={self.spec.history}")
 
     def parameter_counts(self) -> dict[str, int]:

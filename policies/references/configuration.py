@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rodforesight.core.errors import UserError
+
 
 @dataclass(frozen=True)
 class StraightConfig:
@@ -14,7 +16,7 @@ class StraightConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.speed_fraction, int | float) and 0.0 < self.speed_fraction <= 1.0):
-            raise ValueError(f"straight.speed_fraction={self.speed_fraction!r} must lie in (0, 1]")
+            raise UserError(f"straight.speed_fraction={self.speed_fraction!r} must lie in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -32,7 +34,7 @@ class NoisyExpertConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.noise, int | float) and math.isfinite(self.noise) and self.noise >= 0.0):
-            raise ValueError(f"noisy-expert.noise={self.noise!r} must be a finite number >= 0")
+            raise UserError(f"noisy-expert.noise={self.noise!r} must be a finite number >= 0")
 
 
 @dataclass(frozen=True)
@@ -43,4 +45,4 @@ class MeanChunkConfig:
 
     def __post_init__(self) -> None:
         if not isinstance(self.data, str) or not self.data:
-            raise ValueError("mean-chunk.data must name a demonstration set (a collect output folder)")
+            raise UserError("mean-chunk.data must name a demonstration set (a collect output folder)")

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame
 from rodforesight.core.task import Stage2Spec
 
@@ -95,11 +96,11 @@ class MeanChunkPolicy:
         path = Path(self.config.data)
         path = path / "demos.zarr" if (path / "demos.zarr").exists() else path
         if not path.exists():
-            raise ValueError(f"mean-chunk.data={self.config.data!r}: no demonstration store there")
+            raise UserError(f"mean-chunk.data={self.config.data!r}: no demonstration store there")
         with DemoStore.open(path) as store:
             actions = store.view(split="train").column("actions")
         if len(actions) == 0:
-            raise ValueError(f"mean-chunk.data={self.config.data!r} has no training samples")
+            raise UserError(f"mean-chunk.data={self.config.data!r} has no training samples")
         self.chunk = np.asarray(actions, dtype=float).mean(axis=0)
 
     def reset(self, context: dict[str, Any]) -> None:

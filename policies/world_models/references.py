@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.geometry import g_from_tip, rotvec_to_matrix, tangent_from_tilt
 from rodforesight.core.policy import Frame
 
@@ -20,7 +21,7 @@ def _source(history: Sequence[Frame]) -> np.ndarray:
     for frame in reversed(history):
         if frame.estimate is not None:
             return np.asarray(frame.estimate, dtype=float)
-    raise ValueError("the world model needs at least one frame with a perception estimate")
+    raise UserError("the world model needs at least one frame with a perception estimate")
 
 
 class StaticWorldModel:
@@ -44,7 +45,7 @@ class RigidLeverWorldModel:
 
     def __init__(self, lever_mm: float = 75.0) -> None:
         if not lever_mm > 0:
-            raise ValueError(f"rigid-lever.lever_mm={lever_mm!r} must be > 0")
+            raise UserError(f"rigid-lever.lever_mm={lever_mm!r} must be > 0")
         self.lever_mm = float(lever_mm)
 
     def reset(self, context: dict[str, Any]) -> None:

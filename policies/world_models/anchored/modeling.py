@@ -1,7 +1,8 @@
 """The anchored world model network: rigid-rod kinematics from the perception estimate, plus a learned residual.
 
 The source y_t is the perception estimate ê_t of the latest frame (``fused``: plus a correction from the
-frames' condition and ê_t, zero at initialisation). The change after action k is the rigid lever's
+frames' condition and ê_t, zero at initialisation; ``learned``: the source head's estimate from the frames,
+as the GRU's, in place of ê_t). The change after action k is the rigid lever's
 (exact in free space: a rigid rod held at the grasp centre, moved by each action from ê_t) plus a residual
 from a GRU over the action embedding, the condition, the step embedding and the rigid prior's own change,
 so the network learns only what contact and bending add. The residual's output layer starts at zero, so
@@ -15,6 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from rodforesight.core.errors import UserError
 from rodforesight.sdk import WorldModelNet, balanced_weights
 
 from .configuration import AnchoredWorldModelConfig
@@ -83,12 +85,15 @@ class AnchoredWorldModelNet(WorldModelNet):
         grasp lever ``[B]`` (None or NaN: the config's)."""
         cfg = self.config
         if chunks.shape[2] != cfg.horizon:
-            raise ValueError(f"chunks of {chunks.shape[2]} actions; the world model was built for {cfg.horizon}")
+            raise UserError(f"chunks of {chunks.shape[2]} actions; the world model was built for {cfg.horizon}")
         chunks = chunks.to(cond.dtype)
-        est = self.source_head(cond) * self.g_scale if estimate is None else estimate.to(cond.dtype)
+        if cfg.source == "learned" or estimate is None:
+            est = self.source_head(cond) * self.g_scale
+        else:
+            est = estimate.to(cond.dtype)
         lever_mm = self._lever(lever_mm, est)
         est_n = est / self.g_scale
-        prior = rigid_lever(est, chunks, lever_mm) - est[:, None, None]
+        prior = rigid_lever(est.detach(), chunks, lever_mm) - est.detach()[:, None, None]
         y0 = est
         if cfg.source == "fused":
             y0 = est + self.correction(torch.cat([cond, est_n], -1)) * self.g_scale

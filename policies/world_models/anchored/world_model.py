@@ -1,7 +1,8 @@
 """``AnchoredWorldModel``: the Stage 2 ``WorldModel`` over the anchored network (an SDK ``LearnedWorldModel``).
 
 Non-privileged: it reads the label frames and the perception estimate of the latest frame that has one
-(what Stage 1 and the references read), and the grasp lever from the episode's public context.
+(what Stage 1 and the references read; not with ``source = "learned"``), and the grasp lever from the
+episode's public context.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame
 from rodforesight.sdk import LearnedWorldModel
 
@@ -24,7 +26,7 @@ def latest_estimate(history: Sequence[Frame]) -> np.ndarray:
     for frame in reversed(history):
         if frame.estimate is not None:
             return np.asarray(frame.estimate, dtype=np.float32)
-    raise ValueError("the anchored world model needs at least one frame with a perception estimate")
+    raise UserError("the anchored world model needs at least one frame with a perception estimate")
 
 
 class AnchoredWorldModel(LearnedWorldModel):
@@ -44,9 +46,11 @@ class AnchoredWorldModel(LearnedWorldModel):
         """Geometry ``[k, H + 1, 5]`` after every action of every chunk (index 0: the source)."""
         chunks = np.asarray(chunks, dtype=np.float32)
         if chunks.ndim != 3 or chunks.shape[1] != self.config.horizon or chunks.shape[2] != self.config.action_dim:
-            raise ValueError(f"chunks of shape {chunks.shape} do not fit the world model's "
+            raise UserError(f"chunks of shape {chunks.shape} do not fit the world model's "
                              f"[k, {self.config.horizon}, {self.config.action_dim}]")
-        est = torch.from_numpy(latest_estimate(history)).to(self.device)[None]
+        est = None
+        if self.config.source != "learned":
+            est = torch.from_numpy(latest_estimate(history)).to(self.device)[None]
         lever = torch.tensor([getattr(self, "lever_mm", self.config.lever_mm)], device=self.device)
         y = self.net(self.frames(history)[None], torch.from_numpy(chunks).to(self.device)[None], est, lever)
         return y[0].cpu().numpy().astype(np.float64)

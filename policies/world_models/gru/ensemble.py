@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.policy import Frame
 from rodforesight.sdk.options import check_device
 
@@ -39,7 +40,7 @@ class GRUEnsembleOptions:
     def __post_init__(self) -> None:
         check_device(self.device, self.threads)
         if self.checkpoints and len(self.checkpoints) < 2:
-            raise ValueError(f"checkpoints={list(self.checkpoints)}: an ensemble needs at least 2 members")
+            raise UserError(f"checkpoints={list(self.checkpoints)}: an ensemble needs at least 2 members")
 
 
 class GRUEnsembleWorldModel:
@@ -50,12 +51,12 @@ class GRUEnsembleWorldModel:
     def __init__(self, *, checkpoints: Sequence[str] = (), device: str = "cpu", threads: int = 0) -> None:
         paths = tuple(checkpoints) or shipped_replicas()
         if len(paths) < 2:
-            raise ValueError("the GRU ensemble needs at least 2 member checkpoints; none are shipped here: pass "
+            raise UserError("the GRU ensemble needs at least 2 member checkpoints; none are shipped here: pass "
                              "checkpoints=[...] (the replica-N/best.safetensors of `rodforesight train world-model`)")
         self.members = [GRUWorldModel(checkpoint=str(Path(p)), device=device, threads=threads) for p in paths]
         archs = {str(sorted(m.config.architecture().items())) for m in self.members}
         if len(archs) != 1:
-            raise ValueError(f"ensemble members {list(paths)} have different architectures")
+            raise UserError(f"ensemble members {list(paths)} have different architectures")
         self.config = self.members[0].config
         self.member_paths = paths
 
