@@ -19,6 +19,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from rodforesight.core.errors import UserError
+
 from .cases import CaseSetSpec
 from .specs import parse_value
 from .task import TaskSpec
@@ -26,7 +28,7 @@ from .task import TaskSpec
 DEFAULT_CONFIG = Path(__file__).parent / "resources" / "default.toml"
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """An invalid configuration value; the message names the field."""
 
 
@@ -106,8 +108,8 @@ class RunConfig:
     segmenter: Component = field(default_factory=lambda: Component("noisy"))
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     stage1: Component = field(default_factory=lambda: Component("servo"))
-    stage2: Component = field(default_factory=lambda: Component("diffusion"))  # the shipped learned system
-    world_model: Component = field(default_factory=lambda: Component("gru"))
+    stage2: Component = field(default_factory=lambda: Component("diffusion"))  # the shipped policy
+    world_model: Component = field(default_factory=lambda: Component("rigid-lever"))
     selector: Component = field(default_factory=lambda: Component("paper"))  # Stage 2 chunk selection
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     output_dir: str = "runs"

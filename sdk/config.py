@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, ClassVar
 
+from rodforesight.core.errors import UserError
 from rodforesight.core.task import Stage2Spec
 from rodforesight.policies.diffusion.configuration import DiffusionConfig
 
@@ -69,37 +70,37 @@ class NetworkConfig:
     def __post_init__(self) -> None:
         n = self.NAME
         if self.profile not in self.PROFILES:
-            raise ValueError(f"{n}.profile={self.profile!r} is unknown; allowed: {', '.join(self.PROFILES)}")
+            raise UserError(f"{n}.profile={self.profile!r} is unknown; allowed: {', '.join(self.PROFILES)}")
         for name in ("action_low", "action_high", *self.SCALES):
             value = getattr(self, name)
             if isinstance(value, str) or not hasattr(value, "__iter__"):
-                raise ValueError(f"{n}.{name}={value!r} must be a list of numbers")
+                raise UserError(f"{n}.{name}={value!r} must be a list of numbers")
             object.__setattr__(self, name, tuple(float(v) for v in value))
         for name in ("horizon", "action_dim", "epochs", "batch_size", *self.POSITIVE):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{n}.{name}={v!r} must be an integer >= 1")
+                raise UserError(f"{n}.{name}={v!r} must be an integer >= 1")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"{n}.seed={self.seed!r} must be an integer >= 0")
+            raise UserError(f"{n}.seed={self.seed!r} must be an integer >= 0")
         for a, b in self.MULTIPLES:
             if getattr(self, a) % getattr(self, b):
-                raise ValueError(f"{n}.{a}={getattr(self, a)} must be a multiple of {b}={getattr(self, b)}")
+                raise UserError(f"{n}.{a}={getattr(self, a)} must be a multiple of {b}={getattr(self, b)}")
         for name in ("ema_decay", *self.FRACTIONS):
             if not 0.0 <= getattr(self, name) < 1.0:
-                raise ValueError(f"{n}.{name}={getattr(self, name)} must lie in [0, 1)")
+                raise UserError(f"{n}.{name}={getattr(self, name)} must lie in [0, 1)")
         if len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim:
-            raise ValueError(f"{n}.action_low/high need {self.action_dim} values each")
+            raise UserError(f"{n}.action_low/high need {self.action_dim} values each")
         if any(lo > hi for lo, hi in zip(self.action_low, self.action_high, strict=True)):
-            raise ValueError(f"{n}.action_low={list(self.action_low)} exceeds action_high={list(self.action_high)}")
+            raise UserError(f"{n}.action_low={list(self.action_low)} exceeds action_high={list(self.action_high)}")
         for name in ("lr", "grad_clip"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{n}.{name}={getattr(self, name)} must be > 0")
+                raise UserError(f"{n}.{name}={getattr(self, name)} must be > 0")
         if self.weight_decay < 0:
-            raise ValueError(f"{n}.weight_decay={self.weight_decay} must be >= 0")
+            raise UserError(f"{n}.weight_decay={self.weight_decay} must be >= 0")
         if not isinstance(self.encoder, dict) or "encoder" not in self.encoder:
-            raise ValueError(f"{n}.encoder must be the mask encoder's config data (a table, see encoder_config)")
+            raise UserError(f"{n}.encoder must be the mask encoder's config data (a table, see encoder_config)")
         if self.encoder.get("horizon", self.horizon) != self.horizon:
-            raise ValueError(f"{n}.encoder has horizon {self.encoder.get('horizon')}, the network {self.horizon}")
+            raise UserError(f"{n}.encoder has horizon {self.encoder.get('horizon')}, the network {self.horizon}")
 
     @classmethod
     def profile_fields(cls, profile: str) -> dict[str, Any]:
@@ -110,7 +111,7 @@ class NetworkConfig:
     def from_profile(cls, profile: str = "compact", **overrides: Any) -> NetworkConfig:
         """The profile's configuration with ``overrides`` (unknown keys are an error naming the allowed ones)."""
         if profile not in cls.PROFILES:
-            raise ValueError(f"{cls.NAME} profile {profile!r} is unknown; allowed: {', '.join(cls.PROFILES)}")
+            raise UserError(f"{cls.NAME} profile {profile!r} is unknown; allowed: {', '.join(cls.PROFILES)}")
         return cls.from_dict({**cls.profile_fields(profile), **overrides, "profile": profile})
 
     @classmethod
@@ -119,7 +120,7 @@ class NetworkConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"{cls.NAME} config key {unknown[0]!r} is unknown; allowed: {', '.join(sorted(known))}")
+            raise UserError(f"{cls.NAME} config key {unknown[0]!r} is unknown; allowed: {', '.join(sorted(known))}")
         return cls(**data)
 
     def with_encoder(self, encoder: dict[str, Any]) -> NetworkConfig:
@@ -161,13 +162,13 @@ class WorldModelConfig(NetworkConfig):
         for name in ("geometry_dim", "replicas"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{n}.{name}={v!r} must be an integer >= 1")
+                raise UserError(f"{n}.{name}={v!r} must be an integer >= 1")
         for name in ("g_scale", "delta_scale"):
             v = getattr(self, name)
             if len(v) != self.geometry_dim or any(not s > 0 for s in v):
-                raise ValueError(f"{n}.{name}={list(v)} must be {self.geometry_dim} positive scales")
+                raise UserError(f"{n}.{name}={list(v)} must be {self.geometry_dim} positive scales")
         if self.source_weight < 0 or self.delta_weight < 0:
-            raise ValueError(f"{n}.source_weight and {n}.delta_weight must be >= 0")
+            raise UserError(f"{n}.source_weight and {n}.delta_weight must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from rodforesight.core.errors import UserError
+
 
 @dataclass(frozen=True)
 class CosseratOptions:
@@ -50,19 +52,19 @@ class CosseratOptions:
         for name, lo in ints.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"cosserat.{name}={v!r} must be an integer >= {lo}")
+                raise UserError(f"cosserat.{name}={v!r} must be an integer >= {lo}")
         if self.elements == 1:
-            raise ValueError("cosserat.elements=1 must be 0 (task default) or >= 2")
+            raise UserError("cosserat.elements=1 must be 0 (task default) or >= 2")
         for name in ("friction_stiffness_n_per_m", "force_tol_n", "max_translation_mm", "max_rotation_deg"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"cosserat.{name}={v!r} must be a positive finite number")
+                raise UserError(f"cosserat.{name}={v!r} must be a positive finite number")
         v = self.mass_damping_per_s
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-            raise ValueError(f"cosserat.mass_damping_per_s={v!r} must be a finite number >= 0")
+            raise UserError(f"cosserat.mass_damping_per_s={v!r} must be a finite number >= 0")
         for name in ("plasticity", "contact", "friction", "gravity"):
             if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"cosserat.{name}={getattr(self, name)!r} must be true or false")
+                raise UserError(f"cosserat.{name}={getattr(self, name)!r} must be true or false")
 
     @classmethod
     def from_dict(cls, options: dict) -> CosseratOptions:
@@ -70,5 +72,5 @@ class CosseratOptions:
         known = {f.name for f in fields(cls)}
         unknown = set(options) - known
         if unknown:
-            raise ValueError(f"unknown cosserat option(s) {sorted(unknown)}; allowed: {', '.join(sorted(known))}")
+            raise UserError(f"unknown cosserat option(s) {sorted(unknown)}; allowed: {', '.join(sorted(known))}")
         return cls(**options)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rodforesight.core.cases import InsertionCase, cases_from_obj, find_case
 from rodforesight.core.config import RunConfig, load_config
+from rodforesight.core.errors import UserError
 from rodforesight.core.files import check_file, check_out_dir, load_json_checked, read_text_checked
 from rodforesight.core.task import TaskSpec
 
@@ -113,11 +114,11 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
 
 def add_controller_args(p: argparse.ArgumentParser) -> None:
     """``--stage2 NAME`` and ``--world-model NAME|none`` over the configured controller (by default the
-    shipped learned system: the diffusion policy with the GRU world model)."""
+    shipped system: the diffusion policy with the rigid-lever world model)."""
     p.add_argument("--stage2", help="Stage 2 policy by registered name (default: the configured one, diffusion); "
                                     "e.g. --stage2 expert for the privileged expert")
     p.add_argument("--world-model", help="world model by registered name, or none (default: the configured one, "
-                                         "gru, with the configured policy; none with another --stage2)")
+                                         "rigid-lever, with the configured policy; none with another --stage2)")
 
 
 def controller_overrides(args: argparse.Namespace, configured: RunConfig) -> list[str]:
@@ -180,7 +181,7 @@ def checked_cases(path: str | Path, allow_empty: bool = False) -> list[Insertion
     nesting); an empty case set is refused unless ``allow_empty``."""
     cases = cases_from_obj(load_json_checked(path, "case file"), source=str(path))
     if not cases and not allow_empty:
-        raise ValueError(f"case file {str(path)!r} holds no cases")
+        raise UserError(f"case file {str(path)!r} holds no cases")
     return cases
 
 
@@ -213,8 +214,8 @@ def robot_tasks(text: str, flag: str, task: TaskSpec | None = None) -> dict[str,
     base = task or TaskSpec()
     modes = [m.strip() for m in text.split(",") if m.strip()]
     if not modes:
-        raise ValueError(f"{flag} must name at least one robot mode; allowed: {', '.join(ROBOT_MODES)}")
+        raise UserError(f"{flag} must name at least one robot mode; allowed: {', '.join(ROBOT_MODES)}")
     for m in modes:
         if m not in ROBOT_MODES:
-            raise ValueError(f"{flag}: {m!r} is not a robot mode; allowed: {', '.join(ROBOT_MODES)}")
+            raise UserError(f"{flag}: {m!r} is not a robot mode; allowed: {', '.join(ROBOT_MODES)}")
     return {m: replace(base, robot=replace(base.robot, mode=m)) for m in modes}

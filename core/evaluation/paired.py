@@ -23,6 +23,7 @@ import numpy as np
 
 from rodforesight.core.cases import InsertionCase
 from rodforesight.core.config import Component, RunConfig, apply_override, build, write_run_manifest
+from rodforesight.core.errors import UserError
 from rodforesight.core.evaluation.statistics import mcnemar
 from rodforesight.core.geometry import radial_error, tilt_error
 from rodforesight.core.inputs import digest, inputs_hash
@@ -47,13 +48,13 @@ class Stage2Variant:
 
     def __post_init__(self) -> None:
         if not self.name:
-            raise ValueError("a Stage 2 variant needs a name")
+            raise UserError("a Stage 2 variant needs a name")
         for slot in ("stage2", "world_model", "selector"):
             comp = getattr(self, slot)
             if comp is None and slot == "selector":
                 continue
             if not isinstance(comp, dict) or not isinstance(comp.get("type"), str):
-                raise ValueError(f"variant {self.name!r}: {slot} must be a table with a 'type', got {comp!r}")
+                raise UserError(f"variant {self.name!r}: {slot} must be a table with a 'type', got {comp!r}")
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ def is_one_stage(variant: Stage2Variant, registry: Any = None) -> bool:
     cls = (registry or get_registry()).load("policies", variant.stage2["type"])
     one = is_full_task(cls)
     if one and variant.world_model.get("type", "none") != "none":
-        raise ValueError(f"variant {variant.name!r}: the one-stage policy {variant.stage2['type']!r} runs without "
+        raise UserError(f"variant {variant.name!r}: the one-stage policy {variant.stage2['type']!r} runs without "
                          f"a world model, got world_model {variant.world_model['type']!r}")
     return one
 
@@ -290,11 +291,11 @@ def parse_variant(spec: str) -> Stage2Variant:
     selector = None
     if at:
         if not sel.partition(":")[0].strip():
-            raise ValueError(f"{where}: '@' must be followed by a selector name")
+            raise UserError(f"{where}: '@' must be followed by a selector name")
         selector = parse_component(sel, where)
     policy, _, wm = body.partition("+")
     if not policy.partition(":")[0].strip():
-        raise ValueError(f"{where} names no Stage 2 policy; expected [LABEL=]POLICY[:k=v,...][+WORLD_MODEL]")
+        raise UserError(f"{where} names no Stage 2 policy; expected [LABEL=]POLICY[:k=v,...][+WORLD_MODEL]")
     return Stage2Variant(label.strip() or rest.strip(), parse_component(policy, where),
                          parse_component(wm, where, default="none"), selector)
 
@@ -314,7 +315,7 @@ def configured_variant(cfg: RunConfig) -> Stage2Variant:
 
 def default_variants(cfg: RunConfig) -> list[Stage2Variant]:
     """What ``paired`` compares when no variant is named: the configured controller (by default the shipped
-    learned system), the ``straight`` reference and the privileged ``expert``."""
+    system), the ``straight`` reference and the privileged ``expert``."""
     out = [configured_variant(cfg)]
     for spec in ("straight", "expert"):
         if spec not in [v.name for v in out]:
@@ -371,10 +372,10 @@ def run_paired(cases: Sequence[InsertionCase], cfg: RunConfig, variants: Sequenc
     jobs build is built once here (:func:`check_paired`), so a weight file that cannot load starts no case.
     """
     if not cases:
-        raise ValueError("a paired run needs at least one case")
+        raise UserError("a paired run needs at least one case")
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
-        raise ValueError(f"variant labels must be unique, got {names}")
+        raise UserError(f"variant labels must be unique, got {names}")
     folder.mkdir(parents=True, exist_ok=True)
     direct = {v.name for v in variants if is_one_stage(v)}
     rows: dict[str, dict] = {}

@@ -23,7 +23,8 @@ def test_wheel_contains_mapped_packages_and_data(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for must in ("rodforesight/core/cli/main.py", "rodforesight/core/resources/default.toml",
                  "rodforesight/core/resources/cases/in_distribution.json", "rodforesight/policies/plugin.py",
-                 "rodforesight/policies/diffusion/weights/compact.safetensors"):
+                 "rodforesight/policies/diffusion/weights/compact.safetensors",
+                 "rodforesight/policies/world_models/anchored/weights/compact.safetensors"):
         assert must in names, must
     assert not any(n.startswith(("core/", "tests/", "rodforesight/tests")) for n in names)
     target = tmp_path / "site"

@@ -1,4 +1,4 @@
-"""One default: the shipped learned system, for run, evaluate, paired and config show alike; collect names
+"""One default: the shipped system, for run, evaluate, paired and config show alike; collect names
 the expert it records; --stage2 expert is one flag away."""
 
 from __future__ import annotations
@@ -19,35 +19,35 @@ def _controller(argv: list[str]) -> tuple[str, str]:
     return cfg.stage2.type, cfg.world_model.type
 
 
-def test_the_default_configuration_is_the_learned_system():
+def test_the_default_configuration_is_the_shipped_system():
     for cfg in (load_config(), RunConfig()):
-        assert (cfg.stage2.type, cfg.world_model.type, cfg.selector.type) == ("diffusion", "gru", "paper")
+        assert (cfg.stage2.type, cfg.world_model.type, cfg.selector.type) == ("diffusion", "rigid-lever", "paper")
 
 
 @pytest.mark.parametrize("command", [["run"], ["evaluate", "--out", "x"], ["paired", "--out", "x"],
                                      ["config", "show"]])
 def test_every_command_starts_from_the_same_default(command):
-    assert _controller(command) == ("diffusion", "gru")
+    assert _controller(command) == ("diffusion", "rigid-lever")
 
 
 def test_stage2_expert_is_one_flag_away_and_drops_the_world_model():
     assert _controller(["run", "--stage2", "expert"]) == ("expert", "none")
     assert _controller(["evaluate", "--out", "x", "--stage2", "expert"]) == ("expert", "none")
-    assert _controller(["run", "--stage2", "diffusion"]) == ("diffusion", "gru")  # the configured pair
-    assert _controller(["run", "--world-model", "rigid-lever"]) == ("diffusion", "rigid-lever")
+    assert _controller(["run", "--stage2", "diffusion"]) == ("diffusion", "rigid-lever")  # the configured pair
+    assert _controller(["run", "--world-model", "gru"]) == ("diffusion", "gru")
     assert _controller(["run", "--stage2", "expert", "--world-model", "static"]) == ("expert", "static")
     assert _controller(["run", "--world-model", "none"]) == ("diffusion", "none")
 
 
-def test_config_show_prints_the_learned_system(capsys):
+def test_config_show_prints_the_shipped_system(capsys):
     assert main(["config", "show"]) == 0
     cfg = json.loads(capsys.readouterr().out)
-    assert cfg["stage2"]["type"] == "diffusion" and cfg["world_model"]["type"] == "gru"
+    assert cfg["stage2"]["type"] == "diffusion" and cfg["world_model"]["type"] == "rigid-lever"
 
 
 def test_paired_compares_the_configured_controller_with_the_references_by_default():
     names = [v.name for v in default_variants(load_config())]
-    assert names == ["diffusion+gru", "straight", "expert"]
+    assert names == ["diffusion+rigid-lever", "straight", "expert"]
     assert [v.name for v in default_variants(load_config(overrides=['stage2.type="expert"',
                                                                     'world_model.type="none"']))] == \
         ["expert", "straight"]

@@ -34,7 +34,7 @@ SCENE = {"world/holder", "world/hole", "world/rod", "world/rod/tip", "world/grip
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     cfg = load_config(overrides=SHORT)
-    assert cfg.stage2.type == "diffusion" and cfg.world_model.type == "gru"  # the default is the learned system
+    assert cfg.stage2.type == "diffusion" and cfg.world_model.type == "rigid-lever"  # the default system
     results, _ = evaluate([CASE], cfg, out, "test", progress=False, view=True)
     assert results[0].stage1_success, results[0].failure
     return out
