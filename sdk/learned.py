@@ -142,14 +142,19 @@ class LearnedWorldModel(Learned):
                 raise CheckpointError(f"the encoder of {str(policy_checkpoint)!r} does not fit: {exc}") from None
         return net
 
-    @torch.inference_mode()
-    def predict(self, history: Sequence[Frame], chunks: np.ndarray) -> np.ndarray:
-        """Geometry ``[k, H + 1, 5]`` after every action of every chunk (index 0: the current geometry)."""
+    def chunk_tensor(self, chunks: np.ndarray) -> torch.Tensor:
+        """Candidate chunks as the network's input ``[1, k, H, 6]`` on its device; a shape that is not
+        ``[k, H, action_dim]`` is a ``UserError``."""
         chunks = np.asarray(chunks, dtype=np.float32)
         if chunks.ndim != 3 or chunks.shape[1] != self.config.horizon or chunks.shape[2] != self.config.action_dim:
             raise UserError(f"chunks of shape {chunks.shape} do not fit the world model's "
-                             f"[k, {self.config.horizon}, {self.config.action_dim}]")
-        y = self.net(self.frames(history)[None], torch.from_numpy(chunks).to(self.device)[None])
+                            f"[k, {self.config.horizon}, {self.config.action_dim}]")
+        return torch.from_numpy(chunks).to(self.device)[None]
+
+    @torch.inference_mode()
+    def predict(self, history: Sequence[Frame], chunks: np.ndarray) -> np.ndarray:
+        """Geometry ``[k, H + 1, 5]`` after every action of every chunk (index 0: the current geometry)."""
+        y = self.net(self.frames(history)[None], self.chunk_tensor(chunks))
         return y[0].cpu().numpy().astype(np.float64)
 
 

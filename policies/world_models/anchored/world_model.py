@@ -44,13 +44,9 @@ class AnchoredWorldModel(LearnedWorldModel):
     @torch.inference_mode()
     def predict(self, history: Sequence[Frame], chunks: np.ndarray) -> np.ndarray:
         """Geometry ``[k, H + 1, 5]`` after every action of every chunk (index 0: the source)."""
-        chunks = np.asarray(chunks, dtype=np.float32)
-        if chunks.ndim != 3 or chunks.shape[1] != self.config.horizon or chunks.shape[2] != self.config.action_dim:
-            raise UserError(f"chunks of shape {chunks.shape} do not fit the world model's "
-                             f"[k, {self.config.horizon}, {self.config.action_dim}]")
         est = None
         if self.config.source != "learned":
             est = torch.from_numpy(latest_estimate(history)).to(self.device)[None]
         lever = torch.tensor([getattr(self, "lever_mm", self.config.lever_mm)], device=self.device)
-        y = self.net(self.frames(history)[None], torch.from_numpy(chunks).to(self.device)[None], est, lever)
+        y = self.net(self.frames(history)[None], self.chunk_tensor(chunks), est, lever)
         return y[0].cpu().numpy().astype(np.float64)
