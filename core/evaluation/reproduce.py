@@ -39,12 +39,15 @@ from rodforesight.core.rollout.components import check_components
 # The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
 # and the disagreement selector, with the GRU and the margin selector (leave the first proposal only for
 # a predicted gain beyond the model's error), with the Transformer world-model plugin when it is
-# installed, and with the rigid-lever kinematics (a reference world model on the perception estimate).
-LEARNED = ("no-wm", "gru", "gru-ensemble", "gru-margin", "transformer", "rigid-lever")
+# installed, with the rigid-lever kinematics (the default world model: rigid-rod kinematics from the
+# perception estimate), and with the anchored world model (a learned residual on that kinematics).
+LEARNED = ("no-wm", "gru", "gru-ensemble", "gru-margin", "transformer", "rigid-lever", "anchored")
 REFERENCES = ("straight", "expert")
 # The paper's direct baselines: one policy from the initial pose all the way in (full-task demonstrations).
 ONE_STAGE = ("one-stage-diffusion", "one-stage-bc")
 CONTROLLERS = (*REFERENCES, *ONE_STAGE, *LEARNED)
+# Every staged row runs at least these: the references, the first proposal, the paper's GRU and the default.
+BASE = (*REFERENCES, "no-wm", "gru", "rigid-lever")
 
 
 @dataclass(frozen=True)
@@ -70,29 +73,29 @@ ROWS: tuple[Row, ...] = (
         paper={"one-stage-bc": 0.0, "one-stage-diffusion": 1.1, "no-wm": 88.9, "gru": 96.7, "transformer": 93.3},
         target={"gru": 97.0}),
     Row("id90-hemisphere", "90 in-distribution, hemispherical rod end", "in_distribution.json",
-        (*REFERENCES, "no-wm", "gru", "gru-margin"), paper={"no-wm": 88.9, "gru": 96.7},
+        (*BASE, "gru-margin"), paper={"no-wm": 88.9, "gru": 96.7},
         overrides=('task.rod.end.shape="hemisphere"',),
         note="the paper's contact model is not stated; this row shows how much the conclusions depend on it"),
     Row("id90-degraded", "90 in-distribution, hand-off moved to 1.2 mm / 1.5° (beyond the paper)",
-        "in_distribution.json", (*REFERENCES, "no-wm", "gru", "gru-ensemble"), degrade=(1.2, 1.5),
+        "in_distribution.json", (*BASE, "gru-ensemble"), degrade=(1.2, 1.5),
         note="every hand-off is moved to a harder but legal one (Stage 1 tolerances 1.5 mm, 3°)"),
-    Row("generalisation", "256 generalisation", "generalisation.json", (*REFERENCES, "no-wm", "gru"),
+    Row("generalisation", "256 generalisation", "generalisation.json", BASE,
         paper={"gru": 87.5}, target={"gru": 90.0}),
     Row("diameter-3", "3 mm rods (controller trained on 2, 4 and 6 mm)", "diameter_3mm.json",
-        (*REFERENCES, "no-wm", "gru"), paper={"gru": 68.9}, target={"gru": 80.0}, weight_set="diameters",
+        BASE, paper={"gru": 68.9}, target={"gru": 80.0}, weight_set="diameters",
         note="policy and GRU trained on the 2/4/6 mm demonstrations; 3 mm is never seen in training"),
     Row("diameter-5", "5 mm rods (controller trained on 2, 4 and 6 mm)", "diameter_5mm.json",
-        (*REFERENCES, "no-wm", "gru"), paper={"gru": 86.7}, target={"gru": 92.0}, weight_set="diameters",
+        BASE, paper={"gru": 86.7}, target={"gru": 92.0}, weight_set="diameters",
         note="policy and GRU trained on the 2/4/6 mm demonstrations; 5 mm is never seen in training"),
-    Row("al6061", "6061-T6 rods, frozen controller", "material_al6061_t6.json", (*REFERENCES, "no-wm", "gru"),
+    Row("al6061", "6061-T6 rods, frozen controller", "material_al6061_t6.json", BASE,
         paper={"gru": 93.3}, target={"gru": 95.0}),
-    Row("pa66", "PA66 rods, frozen controller", "material_pa66.json", (*REFERENCES, "no-wm", "gru"),
+    Row("pa66", "PA66 rods, frozen controller", "material_pa66.json", BASE,
         paper={"gru": 93.3}, target={"gru": 95.0}),
     Row("cross-mujoco", "30 in-distribution on the MuJoCo backend (trained on native physics)",
-        "in_distribution.json", (*REFERENCES, "gru"), overrides=('backend.type="mujoco"',), limit=30,
+        "in_distribution.json", BASE, overrides=('backend.type="mujoco"',), limit=30,
         note="compare with the first 30 cases of id90 (native Cosserat)"),
     Row("cross-exudyn", "30 in-distribution on the Exudyn backend (trained on native physics)",
-        "in_distribution.json", (*REFERENCES, "gru"), overrides=('backend.type="exudyn"',), limit=30,
+        "in_distribution.json", BASE, overrides=('backend.type="exudyn"',), limit=30,
         note="compare with the first 30 cases of id90 (native Cosserat)"),
 )
 
@@ -143,7 +146,7 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1,
     weights = resolved
     if weight_set:  # the set holds a policy and a GRU only: no replicas, no Transformer of its own
         foreign = {name: f"the {weight_set!r} weight set has no weights for {name!r}"
-                   for name in ("gru-ensemble", "transformer")}
+                   for name in ("gru-ensemble", "transformer", "anchored")}
         return {**controllers(profile, weights, threads), **foreign}
     policy = {"type": "diffusion", "options": {"threads": threads, **_ckpt(weights.get("policy"))}}
     gru = {"type": "gru", "options": {"threads": threads, **_ckpt(weights.get("gru"))}}
@@ -154,6 +157,8 @@ def controllers(profile: str, weights: dict[str, str], threads: int = 1,
         "gru": Stage2Variant("gru", policy, gru),
     }
     out["rigid-lever"] = Stage2Variant("rigid-lever", policy, {"type": "rigid-lever", "options": {}})
+    anchored = {"type": "anchored", "options": {"threads": threads, **_ckpt(weights.get("anchored"))}}
+    out["anchored"] = Stage2Variant("anchored", policy, anchored)
     members = weights.get("gru_replicas")
     ens = {"type": "gru-ensemble", "options": {"threads": threads, **({"checkpoints": list(members)} if members
                                                                         else {})}}
