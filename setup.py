@@ -8,7 +8,7 @@ sub-package is installed without editing a hand-kept list.
 
 from setuptools import find_packages, setup
 
-TOP = ["core", "backends", "perception", "policies", "sdk"]
+TOP = ["core", "backends", "perception", "policies", "sdk", "experiments"]
 
 # core/testing is the public rodforesight.testing (conformance checks for plugin authors), not rodforesight.core.testing
 RENAMED = {"core.testing": "testing"}

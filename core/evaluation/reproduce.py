@@ -3,8 +3,9 @@
 Each row is a paired run (:mod:`rodforesight.core.evaluation.paired`) of fixed controllers on a fixed case
 set: Stage 1 once per case, every staged controller from the same committed hand-off with the same seeds,
 the trivial Stage 2 reference (``straight``) and the privileged expert always beside the learned ones.
-The rows, their controllers and the paper's numbers are declared here, before anything runs; nothing is
-chosen from the outcomes. The report puts ours beside the paper's, with exact McNemar p-values between
+The rows, their controllers and the paper's numbers are declared in an experiment file
+(:mod:`rodforesight.core.evaluation.experiment`; the paper's is ``experiments/paper.toml``) before anything
+runs; nothing is chosen from the outcomes. The report puts ours beside the paper's, with exact McNemar p-values between
 controllers on the same cases, per-material rates, failure reasons and a plot.
 
 The one-stage (direct) baselines, the diffusion policy and the Transformer behaviour cloning trained on the
@@ -18,13 +19,13 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from rodforesight.core.cases import InsertionCase, load_cases
 from rodforesight.core.config import RunConfig, apply_override, build, versions
 from rodforesight.core.errors import UserError
+from rodforesight.core.evaluation.experiment import Experiment, Row, available, load_experiment
 from rodforesight.core.evaluation.paired import (
     Stage2Variant,
     overall_success,
@@ -33,182 +34,15 @@ from rodforesight.core.evaluation.paired import (
     run_paired,
     variant_components,
 )
-from rodforesight.core.registry import get_registry
 from rodforesight.core.rollout.components import check_components
 
-# The learned controllers: the diffusion policy alone, with the GRU world model, with the GRU replicas
-# and the disagreement selector, with the GRU and the margin selector (leave the first proposal only for
-# a predicted gain beyond the model's error), with the Transformer world-model plugin when it is
-# installed, with the rigid-lever kinematics (the default world model: rigid-rod kinematics from the
-# perception estimate), and with the anchored world model (a learned residual on that kinematics).
-LEARNED = ("no-wm", "gru", "gru-ensemble", "gru-margin", "transformer", "rigid-lever", "anchored")
-REFERENCES = ("straight", "expert")
-# The paper's direct baselines: one policy from the initial pose all the way in (full-task demonstrations).
-ONE_STAGE = ("one-stage-diffusion", "one-stage-bc")
-CONTROLLERS = (*REFERENCES, *ONE_STAGE, *LEARNED)
-# Every staged row runs at least these: the references, the first proposal, the paper's GRU and the default.
-BASE = (*REFERENCES, "no-wm", "gru", "rigid-lever")
 
-
-@dataclass(frozen=True)
-class Row:
-    """One row of the results table: a case set, overrides, the controllers and the paper's overall rates."""
-
-    name: str
-    title: str
-    cases: str  # a case file under the committed case sets
-    variants: tuple[str, ...]
-    paper: dict[str, float] = field(default_factory=dict)  # controller -> the paper's overall success (%)
-    target: dict[str, float] = field(default_factory=dict)  # controller -> our target overall success (%)
-    overrides: tuple[str, ...] = ()
-    limit: int | None = None
-    degrade: tuple[float, float] = (0.0, 0.0)
-    note: str = ""
-    weight_set: str = ""  # a shipped weight set of the learned controllers (compact-SET.safetensors); "": compact
-
-
-ROWS: tuple[Row, ...] = (
-    Row("id90", "90 in-distribution (flat rod end, realistic sensing)", "in_distribution.json",
-        (*REFERENCES, *ONE_STAGE, *LEARNED),
-        paper={"one-stage-bc": 0.0, "one-stage-diffusion": 1.1, "no-wm": 88.9, "gru": 96.7, "transformer": 93.3},
-        target={"gru": 97.0}),
-    Row("id90-hemisphere", "90 in-distribution, hemispherical rod end", "in_distribution.json",
-        (*BASE, "gru-margin"), paper={"no-wm": 88.9, "gru": 96.7},
-        overrides=('task.rod.end.shape="hemisphere"',),
-        note="the paper's contact model is not stated; this row shows how much the conclusions depend on it"),
-    Row("id90-degraded", "90 in-distribution, hand-off moved to 1.2 mm / 1.5° (beyond the paper)",
-        "in_distribution.json", (*BASE, "gru-ensemble"), degrade=(1.2, 1.5),
-        note="every hand-off is moved to a harder but legal one (Stage 1 tolerances 1.5 mm, 3°)"),
-    Row("generalisation", "256 generalisation", "generalisation.json", BASE,
-        paper={"gru": 87.5}, target={"gru": 90.0}),
-    Row("diameter-3", "3 mm rods (controller trained on 2, 4 and 6 mm)", "diameter_3mm.json",
-        BASE, paper={"gru": 68.9}, target={"gru": 80.0}, weight_set="diameters",
-        note="policy and GRU trained on the 2/4/6 mm demonstrations; 3 mm is never seen in training"),
-    Row("diameter-5", "5 mm rods (controller trained on 2, 4 and 6 mm)", "diameter_5mm.json",
-        BASE, paper={"gru": 86.7}, target={"gru": 92.0}, weight_set="diameters",
-        note="policy and GRU trained on the 2/4/6 mm demonstrations; 5 mm is never seen in training"),
-    Row("al6061", "6061-T6 rods, frozen controller", "material_al6061_t6.json", BASE,
-        paper={"gru": 93.3}, target={"gru": 95.0}),
-    Row("pa66", "PA66 rods, frozen controller", "material_pa66.json", BASE,
-        paper={"gru": 93.3}, target={"gru": 95.0}),
-    Row("cross-mujoco", "30 in-distribution on the MuJoCo backend (trained on native physics)",
-        "in_distribution.json", BASE, overrides=('backend.type="mujoco"',), limit=30,
-        note="compare with the first 30 cases of id90 (native Cosserat)"),
-    Row("cross-exudyn", "30 in-distribution on the Exudyn backend (trained on native physics)",
-        "in_distribution.json", BASE, overrides=('backend.type="exudyn"',), limit=30,
-        note="compare with the first 30 cases of id90 (native Cosserat)"),
-)
-
-# Rows of the paper's table this project cannot run yet, with the reason (reported, never filled in).
-MISSING: dict[str, str] = {}
-
-
-def row_names() -> tuple[str, ...]:
-    """The names ``--only`` accepts."""
-    return tuple(r.name for r in ROWS)
-
-
-def weight_set_paths(weight_set: str) -> dict[str, Path]:
-    """The shipped checkpoints of a named weight set: ``compact-SET.safetensors`` beside the compact weights
-    of the diffusion policy and of the GRU world model (found through the registry)."""
-    reg = get_registry()
-    return {key: Path(reg.load(group, name).shipped).with_name(f"compact-{weight_set}.safetensors")
-            for key, group, name in (("policy", "policies", "diffusion"), ("gru", "world_models", "gru"))}
-
-
-def resolve_weight_set(weights: dict[str, str], weight_set: str) -> dict[str, str] | str:
-    """The weights a row with ``weight_set`` runs on: ``SET_policy`` / ``SET_gru`` from ``weights`` (the
-    ``--SET-policy-weights`` flags), else the shipped set; the reason when a checkpoint is missing."""
-    if not weight_set:
-        return weights
-    shipped = weight_set_paths(weight_set)
-    out = dict(weights)
-    for key, path in shipped.items():
-        given = weights.get(f"{weight_set}_{key}")
-        if not given and not path.exists():
-            return (f"no shipped {weight_set!r} weights ({path.name}): train the controller on its data set "
-                    f"(README, Stage 2 learning) and pass --{weight_set}-{key}-weights")
-        out[key] = str(given or path)
-    return out
-
-
-def controllers(profile: str, weights: dict[str, str], threads: int = 1,
-                weight_set: str = "") -> dict[str, Stage2Variant | str]:
-    """The controllers by label: a variant, or the reason it cannot run (a missing plugin or weights).
-
-    ``weight_set`` names the shipped weights of the learned controllers of a row (``""``: the compact ones).
-    """
-    reg = get_registry()
-    resolved = resolve_weight_set(weights, weight_set)
-    if isinstance(resolved, str):
-        missing = {name: resolved for name in LEARNED}
-        return {**controllers(profile, weights, threads), **missing}
-    weights = resolved
-    if weight_set:  # the set holds a policy and a GRU only: no replicas, no Transformer of its own
-        foreign = {name: f"the {weight_set!r} weight set has no weights for {name!r}"
-                   for name in ("gru-ensemble", "transformer", "anchored")}
-        return {**controllers(profile, weights, threads), **foreign}
-    policy = {"type": "diffusion", "options": {"threads": threads, **_ckpt(weights.get("policy"))}}
-    gru = {"type": "gru", "options": {"threads": threads, **_ckpt(weights.get("gru"))}}
-    out: dict[str, Stage2Variant | str] = {
-        "straight": Stage2Variant("straight", {"type": "straight", "options": {}}),
-        "expert": Stage2Variant("expert", {"type": "expert", "options": {}}),
-        "no-wm": Stage2Variant("no-wm", policy),
-        "gru": Stage2Variant("gru", policy, gru),
-    }
-    out["rigid-lever"] = Stage2Variant("rigid-lever", policy, {"type": "rigid-lever", "options": {}})
-    anchored = {"type": "anchored", "options": {"threads": threads, **_ckpt(weights.get("anchored"))}}
-    out["anchored"] = Stage2Variant("anchored", policy, anchored)
-    members = weights.get("gru_replicas")
-    ens = {"type": "gru-ensemble", "options": {"threads": threads, **({"checkpoints": list(members)} if members
-                                                                        else {})}}
-    out["gru-ensemble"] = Stage2Variant("gru-ensemble", policy, ens, {"type": "disagreement", "options": {}})
-    out["gru-margin"] = Stage2Variant("gru-margin", policy, gru, {"type": "margin", "options": {}})
-    one = {"type": "diffusion-one-stage", "options": {"threads": threads, **_ckpt(weights.get("one_stage"))}}
-    out["one-stage-diffusion"] = Stage2Variant("one-stage-diffusion", one)
-    if "transformer-bc" in reg.names("policies"):
-        bc = {"type": "transformer-bc", "options": {"threads": threads, **_ckpt(weights.get("bc"))}}
-        out["one-stage-bc"] = Stage2Variant("one-stage-bc", bc)
-    else:
-        out["one-stage-bc"] = ("the Transformer BC plugin is not installed "
-                               "(pip install -e plugins/rodforesight-transformer-bc)")
-    if "transformer" in reg.names("world_models"):
-        tr = {"type": "transformer", "options": {"threads": threads, **_ckpt(weights.get("transformer"))}}
-        out["transformer"] = Stage2Variant("transformer", policy, tr)
-    else:
-        out["transformer"] = "the Transformer world-model plugin is not installed " \
-                             "(pip install -e plugins/rodforesight-transformer-wm)"
-    if profile != "compact" and not weights.get("policy"):
-        for name in LEARNED:
-            out[name] = f"profile {profile!r}: pass its trained weights (--policy-weights, --gru-weights)"
-    for name, key, flag in (("one-stage-diffusion", "one_stage", "--one-stage-weights"),
-                            ("one-stage-bc", "bc", "--bc-weights")):
-        variant = out[name]
-        if isinstance(variant, str) or weights.get(key):
-            continue
-        if profile != "compact":
-            out[name] = f"profile {profile!r}: pass its trained weights ({flag})"
-        elif not _shipped(reg, variant.stage2["type"]):
-            out[name] = f"no shipped compact weights for {variant.stage2['type']!r}: train them and pass {flag}"
-    return out
-
-
-def _shipped(reg: Any, policy: str) -> bool:
-    """Whether a registered policy carries shipped weights (its class's ``shipped`` file exists)."""
-    path = getattr(reg.load("policies", policy), "shipped", None)
-    return path is not None and Path(path).exists()
-
-
-def _ckpt(path: str | None) -> dict[str, str]:
-    return {"checkpoint": str(path)} if path else {}
-
-
-def check_weights(profile: str, weights: dict[str, str]) -> None:
-    """Refuse to start when the learned controllers have no weights to run."""
-    for key in ("policy", "gru", "one_stage", "bc", "transformer", "diameters_policy", "diameters_gru"):
-        path = weights.get(key)
-        if path and not Path(path).exists():
-            raise UserError(f"--{key.replace('_', '-')}-weights {path!r} does not exist")
+def check_weights(weights: dict[str, Any]) -> None:
+    """Refuse to start when a given checkpoint does not exist (the error names its component)."""
+    for key, given in weights.items():
+        for path in [given] if isinstance(given, str) else list(given):
+            if not Path(path).exists():
+                raise UserError(f"weights for {key!r}: {str(path)!r} does not exist")
 
 
 def _row_config(base: dict[str, Any], row: Row) -> RunConfig:
@@ -220,7 +54,7 @@ def _row_config(base: dict[str, Any], row: Row) -> RunConfig:
 
 def _wanted(row: Row, only_variants: Sequence[str]) -> list[str]:
     """The controllers of ``row`` this invocation asks for (all, or those of ``--variant``)."""
-    return [v for v in row.variants if not only_variants or v in only_variants]
+    return [v for v in row.controllers if not only_variants or v in only_variants]
 
 
 def check_rows(rows: Sequence[Row], base: dict[str, Any], available: dict[str, dict[str, Stage2Variant | str]],
@@ -239,11 +73,11 @@ def check_rows(rows: Sequence[Row], base: dict[str, Any], available: dict[str, d
 
 
 def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant | str], out: Path, *,
-            cases_dir: Path, limit: int | None = None, only_variants: Sequence[str] = (),
+            cases_file: Path, limit: int | None = None, only_variants: Sequence[str] = (),
             progress: bool = True) -> dict[str, Any]:
     """One row's paired run (resumable per case and per controller) and its report files."""
     cfg = _row_config(base, row)
-    cases: list[InsertionCase] = load_cases(cases_dir / row.cases)
+    cases: list[InsertionCase] = load_cases(cases_file)
     n = min(x for x in (row.limit, limit, len(cases)) if x is not None)
     cases = cases[:n]
     wanted = _wanted(row, only_variants)
@@ -260,11 +94,20 @@ def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant |
     report["row"] = {"name": row.name, "title": row.title, "cases": row.cases, "n": n, "overrides": row.overrides,
                      "degrade": row.degrade, "paper": row.paper, "target": row.target, "note": row.note,
                      "not_run": skipped, "weight_set": row.weight_set or "compact",
-                     "policy_checkpoint": available["no-wm"].stage2["options"].get("checkpoint", "shipped")
-                     if isinstance(available["no-wm"], Stage2Variant) else None}
+                     "checkpoints": {v.name: _checkpoints(v) for v in variants}}
     (folder / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     (folder / "report.md").write_text(f"# {row.title}\n\n" + paired_markdown(report))
     return report
+
+
+def _checkpoints(variant: Stage2Variant) -> dict[str, Any]:
+    """The weights each learned component of a variant ran on ("shipped": its compact weights)."""
+    out = {}
+    for comp in (variant.stage2, variant.world_model):
+        opts = comp.get("options", {})
+        if "threads" in opts or "checkpoint" in opts or "checkpoints" in opts:
+            out[comp["type"]] = opts.get("checkpoint", opts.get("checkpoints", "shipped"))
+    return out
 
 
 def executed_predictions(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict[str, Any]]:
@@ -298,20 +141,26 @@ def per_material(rows: list[dict[str, Any]], names: list[str]) -> dict[str, dict
     return out
 
 
-def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weights: dict[str, str] | None = None,
-              only: Sequence[str] = (), limit: int | None = None, only_variants: Sequence[str] = (),
-              cases_dir: Path, progress: bool = True, log=print) -> dict[str, Any]:
-    """Run the rows (all, or ``only``) and write ``out/report.md`` / ``report.json`` and a plot; every row's
-    controllers are built once first (:func:`check_rows`), so a weight file that cannot load runs no row."""
+def reproduce(base: dict[str, Any], out: Path, *, experiment: str | Path | Experiment = "paper",
+              profile: str = "compact", weights: dict[str, Any] | None = None, only: Sequence[str] = (),
+              limit: int | None = None, only_variants: Sequence[str] = (), cases_dir: Path, progress: bool = True,
+              log=print) -> dict[str, Any]:
+    """Run an experiment's rows (all, or ``only``) and write ``out/report.md`` / ``report.json`` and a plot;
+    every row's controllers are built once first (:func:`check_rows`), so a weight file that cannot load
+    runs no row. ``weights`` maps a component (``SET/NAME`` for a weight set's) to its checkpoint."""
+    exp = experiment if isinstance(experiment, Experiment) else load_experiment(experiment)
     weights = dict(weights or {})
-    check_weights(profile, weights)
-    unknown = [r for r in only if r not in row_names()]
+    check_weights(weights)
+    unknown = [r for r in only if r not in exp.row_names()]
     if unknown:
-        raise UserError(f"--only {unknown[0]!r} is not a row; rows: {', '.join(row_names())}")
-    bad = [v for v in only_variants if v not in CONTROLLERS]
+        raise UserError(f"row {unknown[0]!r} is not in experiment {exp.source.name}; "
+                        f"rows: {', '.join(exp.row_names())}")
+    bad = [v for v in only_variants if v not in exp.controllers]
     if bad:
-        raise UserError(f"--variant {bad[0]!r} is not a controller; controllers: {', '.join(CONTROLLERS)}")
-    available = {ws: controllers(profile, weights, weight_set=ws) for ws in {r.weight_set for r in ROWS}}
+        raise UserError(f"controller {bad[0]!r} is not in experiment {exp.source.name}; "
+                        f"controllers: {', '.join(exp.controllers)}")
+    resolved = {ws: available(exp, profile=profile, weights=weights, weight_set=ws) for ws in
+                {r.weight_set for r in exp.rows}}
     out.mkdir(parents=True, exist_ok=True)
     reports: dict[str, Any] = {}
     previous = out / "report.json"
@@ -320,15 +169,16 @@ def reproduce(base: dict[str, Any], out: Path, *, profile: str = "compact", weig
             reports = json.loads(previous.read_text()).get("rows", {})
         except ValueError:
             reports = {}
-    selected = [row for row in ROWS if not only or row.name in only]
-    check_rows(selected, base, available, only_variants)
+    selected = [row for row in exp.rows if not only or row.name in only]
+    check_rows(selected, base, resolved, only_variants)
     t0 = time.perf_counter()
     for row in selected:
         log(f"row {row.name}: {row.title}")
-        reports[row.name] = run_row(row, base, available[row.weight_set], out, cases_dir=cases_dir, limit=limit,
-                                    only_variants=only_variants, progress=progress)
-    doc = {"profile": profile, "weights": weights, "rows": reports, "missing_rows": MISSING,
-           "wall_s_this_run": round(time.perf_counter() - t0, 1), "versions": versions()}
+        reports[row.name] = run_row(row, base, resolved[row.weight_set], out, cases_file=exp.case_file(row, cases_dir),
+                                    limit=limit, only_variants=only_variants, progress=progress)
+    doc = {"experiment": str(exp.source), "controllers": list(exp.controllers), "profile": profile,
+           "weights": weights, "rows": reports, "wall_s_this_run": round(time.perf_counter() - t0, 1),
+           "versions": versions()}
     (out / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
     (out / "report.md").write_text(reproduce_markdown(doc))
     plot_rows(doc, out / "success.png")
@@ -356,8 +206,6 @@ def reproduce_markdown(doc: dict[str, Any]) -> str:
                          f"{row['paper'].get(v, '–')} | {row['target'].get(v, '–')} |")
         for v, why in row.get("not_run", {}).items():
             lines.append(f"| {name} | {rep['cases']} | – | {v} | not run: {why} | – | {row['paper'].get(v, '–')} | – |")
-    for what, why in doc.get("missing_rows", {}).items():
-        lines.append(f"| {what} | – | – | – | not run: {why} | – | – | – |")
     lines += ["", "## McNemar between controllers on the same cases", "",
               "| row | pair | only the first | only the second | p |", "| --- | --- | --- | --- | --- |"]
     for name, rep in doc["rows"].items():
@@ -401,7 +249,8 @@ def plot_rows(doc: dict[str, Any], path: Path) -> None:
     rows = list(doc["rows"].items())
     if not rows:
         return
-    names = [v for v in CONTROLLERS if any(v in r["variants"] for _, r in rows)]
+    order = doc.get("controllers") or list(dict.fromkeys(v for _, r in rows for v in r["variants"]))
+    names = [v for v in order if any(v in r["variants"] for _, r in rows)]
     fig, ax = plt.subplots(figsize=(3.2 + 1.4 * len(rows), 3.6))
     width = 0.8 / max(1, len(names))
     for j, v in enumerate(names):

@@ -8,49 +8,47 @@ import math
 import pytest
 
 from rodforesight.core.cli.main import main
-from rodforesight.core.evaluation.reproduce import (
-    MISSING,
-    ROWS,
-    controllers,
-    reproduce_markdown,
-    weight_set_paths,
-)
+from rodforesight.core.evaluation.experiment import available, load_experiment
+from rodforesight.core.evaluation.reproduce import reproduce_markdown
+
+PAPER = load_experiment("paper")
 
 
-def test_rows_are_declared_with_references_and_the_papers_numbers():
-    names = [r.name for r in ROWS]
+def test_the_papers_rows_declare_references_and_the_papers_numbers():
+    names = PAPER.row_names()
     assert len(set(names)) == len(names) and "id90" in names
-    for row in ROWS:
-        assert {"straight", "expert"} <= set(row.variants), row.name  # references beside every learned row
-    id90 = next(r for r in ROWS if r.name == "id90")
+    for row in PAPER.rows:
+        assert {"straight", "expert"} <= set(row.controllers), row.name  # references beside every learned row
+        assert {"no-wm", "gru", "rigid-lever"} <= set(row.controllers), row.name  # first proposal, GRU, default
+    id90 = next(r for r in PAPER.rows if r.name == "id90")
     assert id90.paper["no-wm"] == 88.9 and id90.paper["gru"] == 96.7
     assert id90.paper["one-stage-diffusion"] == 1.1 and id90.paper["one-stage-bc"] == 0.0
-    assert {"one-stage-diffusion", "one-stage-bc"} <= set(id90.variants)
-    available = controllers("compact", {})
-    assert available["gru"].world_model["type"] == "gru" and available["no-wm"].world_model["type"] == "none"
-    assert available["gru-ensemble"].selector == {"type": "disagreement", "options": {}}
-    assert available["gru-margin"].selector == {"type": "margin", "options": {}}
-    assert isinstance(controllers("paper", {})["gru"], str)  # the paper profile needs its weights
-    assert isinstance(controllers("paper", {})["one-stage-diffusion"], str)
-    assert available["one-stage-bc"].stage2["type"] == "transformer-bc"
+    assert {"one-stage-diffusion", "one-stage-bc"} <= set(id90.controllers)
+    variants = available(PAPER)
+    assert variants["gru"].world_model["type"] == "gru" and variants["no-wm"].world_model["type"] == "none"
+    assert variants["gru-ensemble"].selector == {"type": "disagreement", "options": {}}
+    assert variants["gru-margin"].selector == {"type": "margin", "options": {}}
+    assert variants["rigid-lever"].world_model == {"type": "rigid-lever", "options": {}}  # takes no weights
+    assert isinstance(available(PAPER, profile="paper")["gru"], str)  # the paper profile needs its weights
+    assert isinstance(available(PAPER, profile="paper")["one-stage-diffusion"], str)
+    assert variants["one-stage-bc"].stage2["type"] == "transformer-bc"
 
 
 def test_diameter_rows_run_their_own_weight_set(tmp_path):
-    rows = {r.name: r for r in ROWS}
+    rows = {r.name: r for r in PAPER.rows}
     assert rows["diameter-3"].weight_set == rows["diameter-5"].weight_set == "diameters"
     assert rows["id90"].weight_set == ""
-    paths = weight_set_paths("nothing-shipped")
-    assert {p.name for p in paths.values()} == {"compact-nothing-shipped.safetensors"}
-    missing = controllers("compact", {}, weight_set="nothing-shipped")
+    missing = available(PAPER, weight_set="nothing-shipped")
     assert "compact-nothing-shipped.safetensors" in missing["gru"]
-    assert "--nothing-shipped-policy-weights" in missing["no-wm"]
+    assert "'nothing-shipped' weights for 'diffusion'" in missing["no-wm"]
     assert missing["straight"].stage2["type"] == "straight"  # the references still run
-    given = {"nothing-shipped_policy": str(tmp_path / "p.safetensors"), "nothing-shipped_gru": str(tmp_path / "g")}
-    chosen = controllers("compact", given, weight_set="nothing-shipped")
-    assert chosen["gru"].stage2["options"]["checkpoint"] == given["nothing-shipped_policy"]
-    assert chosen["gru"].world_model["options"]["checkpoint"] == given["nothing-shipped_gru"]
-    assert isinstance(chosen["gru-ensemble"], str) and isinstance(chosen["transformer"], str)  # not in the set
-    assert "checkpoint" not in controllers("compact", {})["gru"].stage2["options"]  # other rows: shipped compact
+    given = {"nothing-shipped/diffusion": str(tmp_path / "p.safetensors"), "nothing-shipped/gru": str(tmp_path / "g")}
+    chosen = available(PAPER, weights=given, weight_set="nothing-shipped")
+    assert chosen["gru"].stage2["options"]["checkpoint"] == given["nothing-shipped/diffusion"]
+    assert chosen["gru"].world_model["options"]["checkpoint"] == given["nothing-shipped/gru"]
+    assert isinstance(chosen["gru-ensemble"], str) and isinstance(chosen["anchored"], str)  # not in the set
+    assert chosen["rigid-lever"].world_model["type"] == "rigid-lever"  # weightless components need no set
+    assert "checkpoint" not in available(PAPER)["gru"].stage2["options"]  # other rows: shipped compact
 
 
 def test_a_two_case_row_runs_resumes_and_reports(tmp_path, capsys):
@@ -67,22 +65,29 @@ def test_a_two_case_row_runs_resumes_and_reports(tmp_path, capsys):
     assert n <= 2 and pair["p_value"] == pytest.approx(exact)
     assert sorted(p.name for p in (out / "id90" / "cases").glob("*.json")) == ["id-000.json", "id-001.json"]
     md = (out / "report.md").read_text()
-    assert "| id90 | 2 | " in md and all(k in md for k in MISSING)
+    assert "| id90 | 2 | " in md
     first = row["variants"]["expert"]
     assert main(argv) == 0  # resumes: nothing to run, the same outcomes
     again = json.loads((out / "report.json").read_text())["rows"]["id90"]
     assert again["variants"]["expert"] == first and again["wall_s_this_run"] < row["wall_s_this_run"]
 
 
-def test_unknown_rows_and_controllers_are_refused(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        main(["reproduce", "--only", "nope", "--out", str(tmp_path)])
-    assert "invalid choice: 'nope'" in capsys.readouterr().err
+def test_unknown_rows_controllers_and_weights_are_refused(tmp_path, capsys):
+    assert main(["reproduce", "--only", "nope", "--out", str(tmp_path / "a")]) != 0
+    assert "row 'nope' is not in experiment paper.toml; rows: id90," in capsys.readouterr().err
+    assert main(["reproduce", "--variant", "nope", "--out", str(tmp_path / "b")]) != 0
+    assert "controller 'nope' is not in experiment paper.toml" in capsys.readouterr().err
+    assert main(["reproduce", "--weights", "gru=missing.safetensors", "--out", str(tmp_path / "c")]) != 0
+    assert "weights for 'gru': 'missing.safetensors' does not exist" in capsys.readouterr().err
+    assert main(["reproduce", "--experiment", "nope", "--out", str(tmp_path / "d")]) != 0
+    assert "experiment 'nope' is neither a file nor a shipped experiment; shipped: paper" in capsys.readouterr().err
 
 
-def test_the_markdown_lists_rows_not_run_with_their_reason():
-    doc = {"profile": "compact", "rows": {}, "missing_rows": {"x": "needs y"}, "wall_s_this_run": 0.0}
-    assert "| x | – | – | – | not run: needs y |" in reproduce_markdown(doc)
+def test_a_rows_controllers_not_installed_are_reported_not_run():
+    from rodforesight.core.evaluation.experiment import Controller, resolve
+
+    why = resolve(Controller("x", "diffusion", world_model="not-a-model", install="pip install x-wm"))
+    assert why == "world model 'not-a-model' is not installed (pip install x-wm)"
 
 
 def test_one_stage_controllers_show_no_stage1_and_count_every_case():
