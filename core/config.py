@@ -269,13 +269,13 @@ def apply_override(data: dict, assignment: str) -> dict:
     """Apply one ``key.sub=value`` assignment to plain config data."""
     key, sep, value = assignment.partition("=")
     if not sep or not key.strip():
-        raise ConfigError(f"--set {assignment!r} must look like key=value, e.g. backend.options.elements=40")
+        raise ConfigError(f"override {assignment!r} must look like key=value, e.g. backend.options.elements=40")
     parts = key.strip().split(".")
     node = data
     for p in parts[:-1]:
         node = node.setdefault(p, {})
         if not isinstance(node, dict):
-            raise ConfigError(f"--set {assignment!r}: {p!r} is not a table")
+            raise ConfigError(f"override {assignment!r}: {p!r} is not a table")
     node[parts[-1]] = parse_value(value.strip())
     return data
 

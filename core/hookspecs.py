@@ -21,7 +21,7 @@ from rodforesight.core.errors import UserError
 PROJECT = "rodforesight"
 #: The plugin API this RodForesight provides (``MAJOR.MINOR``): :mod:`rodforesight.sdk`, these hooks and
 #: ``rodforesight.testing``. A plugin built for ``M.m`` works with any ``M.n`` where ``n >= m``.
-API_VERSION = "1.1"
+API_VERSION = "1.2"
 hookspec = pluggy.HookspecMarker(PROJECT)
 hookimpl = pluggy.HookimplMarker(PROJECT)
 

@@ -3,8 +3,8 @@
 A subclass names its network class and config class; the base does the rest: weights from the
 ``checkpoint`` option (safetensors + JSON manifest, checked against the config), else the shipped
 ``weights/compact.safetensors`` beside the module that defines the subclass (also the ``shipped`` weights
-key resumable runs digest), else an untrained network with a warning; device and threads; frames to
-tensors; the training hook ``build_trainable`` the ``rodforesight train`` commands call.
+key resumable runs digest), else an untrained network of a profile (with config overrides) and a warning;
+device and threads; frames to tensors; the training hook ``build_trainable`` the ``rodforesight train`` commands call.
 """
 
 from __future__ import annotations
@@ -60,24 +60,36 @@ class Learned:
         if "shipped" not in cls.__dict__:
             cls.shipped = shipped_weights(cls)
 
-    def __init__(self, *, checkpoint: str | None = None, device: str = "cpu", threads: int | None = None,
-                 seed: int = 0) -> None:
+    def __init__(self, *, checkpoint: str | None = None, profile: str = "compact", device: str = "cpu",
+                 threads: int | None = None, seed: int = 0, **config: Any) -> None:
         self.device = use_device(device, threads)
         shipped = type(self).shipped
-        path = Path(checkpoint) if checkpoint else (shipped if shipped.exists() else None)
+        path = Path(checkpoint) if checkpoint else (shipped if shipped.exists() and not config else None)
         if path is not None:
             net, self.manifest = self.load(path, device)
         else:
-            warnings.warn(f"{type(self).__name__} has no checkpoint: its outputs come from an untrained network; "
-                          f"pass checkpoint=PATH (see `{self.train_hint}`)", stacklevel=3)
+            warnings.warn(f"{type(self).__name__} has no checkpoint: its outputs come from an untrained {profile!r} "
+                          f"network; pass checkpoint=PATH (see `{self.train_hint}`)", stacklevel=3)
             torch.manual_seed(seed)
-            net, self.manifest = self.network(self.config_class()).to(self.device).eval(), {"untrained": True}
+            net = self.network(self.make_config(profile, **config)).to(self.device).eval()
+            self.manifest = {"untrained": True, "profile": profile}
         self._adopt(net)
 
     def _adopt(self, net: torch.nn.Module) -> None:
         self.net = net.eval()
         self.config = net.config
-        self.encoder_config = encoder_settings(net.config.encoder)
+        self.encoder_config = self.frame_settings(net.config)
+
+    @classmethod
+    def make_config(cls, profile: str = "compact", **overrides: Any) -> NetworkConfig:
+        """The network config of a profile with field ``overrides`` (unknown ones are an error); a subclass may
+        fix fields of its own (e.g. a one-stage action box)."""
+        return cls.config_class.from_profile(profile, **overrides)
+
+    @classmethod
+    def frame_settings(cls, config: Any) -> Any:
+        """The settings frames are prepared with (image size, history): the config's mask encoder's."""
+        return encoder_settings(config.encoder)
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu") -> tuple[torch.nn.Module, dict[str, Any]]:
@@ -128,7 +140,7 @@ class LearnedWorldModel(Learned):
         policy's (architecture and weights). ``overrides`` are config fields; unknown ones are an error."""
         from rodforesight.core.learning.checkpoint import CheckpointError
 
-        cfg = cls.config_class.from_profile(profile, **overrides)
+        cfg = cls.make_config(profile, **overrides)
         state = None
         if policy_checkpoint is not None:
             encoder, state = policy_encoder(policy_checkpoint)
@@ -183,7 +195,7 @@ class LearnedPolicy(Learned):
     @classmethod
     def build_trainable(cls, profile: str = "compact", **overrides: Any) -> torch.nn.Module:
         """The untrained network of a profile: the training hook of ``rodforesight train policy``."""
-        cfg = cls.config_class.from_profile(profile, **overrides)
+        cfg = cls.make_config(profile, **overrides)
         torch.manual_seed(cfg.seed)
         return cls.network(cfg)
 

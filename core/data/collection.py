@@ -68,7 +68,7 @@ def check_options(path: Path, opts: dict[str, Any] | None) -> None:
     if stored != opts:
         raise DemoStoreError(
             f"{str(path.parent)!r} was collected with {describe_options(stored)}; this run asks for "
-            f"{describe_options(opts)}: resume it with the same options, or use a new --out"
+            f"{describe_options(opts)}: resume it with the same options, or collect into a new folder"
         )
 
 

@@ -114,7 +114,7 @@ def evaluate(cases: Sequence[InsertionCase], cfg: RunConfig, out: Path, command:
     manifest = out / "config.json"
     if manifest.exists() and physics(json.loads(manifest.read_text()).get("config", {})) != physics(cfg.to_dict()):
         raise UserError(f"{str(out)!r} holds results of a different configuration; resume only with the same "
-                         f"config, or pass a new --out")
+                         f"config, or write to a new folder")
     per_case = out / "cases"
     config = cfg.to_dict()
     inputs = {c.id: case_inputs_hash(c, config) for c in cases}

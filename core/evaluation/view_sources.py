@@ -51,7 +51,7 @@ def case_sources(target: str | Path, case_ids: list[str] | None = None) -> list[
             raise UserError(f"{str(p)!r} is not a case result of a run folder (expected RUN/cases/ID.json beside "
                              "RUN/config.json)")
         if case_ids:
-            raise UserError("--case selects cases of a run folder; a case file names its case already")
+            raise UserError("a case id selects cases of a run folder; a case file names its case already")
         return [CaseSource(p.parent.parent, p.stem)]
     if not p.is_dir():
         raise UserError(f"{str(p)!r} is neither a run folder nor a case result file")
@@ -104,7 +104,7 @@ def resimulate(source: CaseSource, config: dict[str, Any], result: dict[str, Any
     candidates = find_case(source.case_id)
     if not candidates:
         raise UserError(f"case {source.case_id!r} of {str(source.run_dir)!r} has no trace and is not a committed "
-                         "case; run it again with --view to record one")
+                         "case; run it again recording its trace (the view option)")
     want = np.array([s["true_g"] for s in result.get("steps") or []], dtype=float)
     for case in candidates:
         again = run_case(case, cfg, trace=True)
@@ -114,7 +114,7 @@ def resimulate(source: CaseSource, config: dict[str, Any], result: dict[str, Any
             save_trace(trace, source.trace_path)
             return trace
     raise UserError(f"re-simulating case {source.case_id!r} did not reproduce its recorded steps (another "
-                     "machine or code version); run it again with --view to record a trace")
+                     "machine or code version); run it again recording its trace (the view option)")
 
 
 def case_trace(source: CaseSource, config: dict[str, Any], result: dict[str, Any]) -> tuple[dict, bool]:

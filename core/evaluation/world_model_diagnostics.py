@@ -183,16 +183,16 @@ def open_branch_store(path: str | Path) -> DemoStore:
     p = Path(path)
     p = p / "branches.zarr" if (p / "branches.zarr").exists() else p
     if not p.exists():
-        raise UserError(f"--branches {str(path)!r}: no branch store there (expected DIR/branches.zarr, "
+        raise UserError(f"branch store {str(path)!r}: no branch store there (expected DIR/branches.zarr, "
                          "written by `rodforesight branches`)")
     if not (p / "zarr.json").exists():
-        raise UserError(f"--branches {str(path)!r}: no branch store there (no branches.zarr and no zarr.json; "
+        raise UserError(f"branch store {str(path)!r}: no branch store there (no branches.zarr and no zarr.json; "
                          "expected the output folder of `rodforesight branches`)")
     store = DemoStore.open(p)
     k = int(store.schema.get("candidates", 1))
     if k < 2:
         store.close()
-        raise UserError(f"--branches {str(path)!r} is a demonstration store (candidates={k}), not a matched-branch "
+        raise UserError(f"branch store {str(path)!r} is a demonstration store (candidates={k}), not a matched-branch "
                          "store: make one with `rodforesight branches --data DIR --policy CKPT --out DIR`")
     return store
 
@@ -241,8 +241,8 @@ def load_branches(path: str | Path, split: str | None = "val", limit: int | None
         if n_split == 0:
             counts = store.counts()["split"]
             have = ", ".join(f"{s} {n}" for s, n in counts.items())
-            raise UserError(f"--branches {str(store.path)!r}: split {split!r} has no panels ({have}); "
-                             "choose another with --split")
+            raise UserError(f"branch store {str(store.path)!r}: split {split!r} has no panels ({have}); "
+                             "choose another split")
         view = DemoView(store, view.rows[:limit]).load()
         notes: list[str] = []
         meta = store.meta

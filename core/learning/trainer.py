@@ -99,7 +99,7 @@ class TrainerConfig:
             return torch.device("cuda" if torch.cuda.is_available() else "cpu")
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise UserError(f"device={self.device!r} was asked for but torch sees no CUDA device "
-                             f"(torch {torch.__version__}); use --device cpu or auto")
+                             f"(torch {torch.__version__}); use device cpu or auto")
         return torch.device(self.device)
 
 
@@ -373,7 +373,7 @@ def open_demo_store(data: str | Path):
             p = p / name
             break
     if not p.exists():
-        raise UserError(f"--data {str(data)!r}: no data set there (expected DIR/demos.zarr or DIR/branches.zarr)")
+        raise UserError(f"data set {str(data)!r}: no data set there (expected DIR/demos.zarr or DIR/branches.zarr)")
     return DemoStore.open(p)
 
 

@@ -15,19 +15,19 @@ def load_actions(path: str | Path) -> np.ndarray:
     """Actions ``[N, 6]`` from a JSON list of 6-vectors or an .npy file (loaded without pickle)."""
     path = Path(path)
     if not path.exists():
-        raise UserError(f"--actions {str(path)!r} does not exist")
+        raise UserError(f"actions file {str(path)!r} does not exist")
     if path.suffix == ".npy":
         a = np.load(path, allow_pickle=False)
     else:
         try:
             a = np.asarray(json.loads(path.read_text()), dtype=float)
         except (json.JSONDecodeError, ValueError, TypeError) as exc:
-            raise UserError(f"--actions {str(path)!r} must be a JSON list of 6-vectors: {exc}") from None
+            raise UserError(f"actions file {str(path)!r} must be a JSON list of 6-vectors: {exc}") from None
     a = np.asarray(a, dtype=float)
     if a.ndim != 2 or a.shape[1] != 6:
-        raise UserError(f"--actions {str(path)!r} must hold [N, 6] actions, got shape {a.shape}")
+        raise UserError(f"actions file {str(path)!r} must hold [N, 6] actions, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise UserError(f"--actions {str(path)!r} contains non-finite values")
+        raise UserError(f"actions file {str(path)!r} contains non-finite values")
     return a
 
 

@@ -56,7 +56,7 @@ def write_plugin(kind: str, name: str, out: str | Path = ".") -> Path:
     names = PluginNames.of(name)
     root = Path(out) / names.distribution
     if root.exists():
-        raise UserError(f"{str(root)!r} exists already; choose another --out or name")
+        raise UserError(f"{str(root)!r} exists already; choose another folder or name")
     for rel, text in KINDS[kind].items():
         path = root / render(rel, names)
         path.parent.mkdir(parents=True, exist_ok=True)

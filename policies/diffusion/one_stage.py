@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from rodforesight.core.errors import UserError
-from rodforesight.core.task import ONE_STAGE_BOUNDS, Stage2Spec, one_stage
+from rodforesight.core.task import ONE_STAGE_BOUNDS
 
 from .configuration import DiffusionConfig
 from .modeling import DiffusionModel
@@ -44,9 +43,8 @@ class OneStageDiffusionPolicy(DiffusionPolicy):
 
     full_task = True
     shipped = SHIPPED_ONE_STAGE
-
-    def __init__(self, spec: Stage2Spec | None = None, **options: Any) -> None:
-        super().__init__(spec or one_stage(), **options)
+    network = PhaseSampledDiffusionModel
+    label = "one-stage diffusion-policy"
 
     @classmethod
     def make_config(cls, profile: str = "compact", **overrides: Any) -> DiffusionConfig:
@@ -56,21 +54,3 @@ class OneStageDiffusionPolicy(DiffusionPolicy):
         base = DiffusionConfig.from_profile(profile, action_low=low, action_high=high)
         cfg = DiffusionConfig.from_profile(profile, **{"action_low": low, "action_high": high, **overrides})
         return replace(cfg, profile=profile) if cfg.architecture() == base.architecture() else cfg
-
-    @classmethod
-    def build_trainable(cls, profile: str = "compact", **overrides: Any) -> DiffusionModel:
-        """The untrained one-stage network of a profile, with phase-balanced sampling."""
-        import torch
-
-        cfg = cls.make_config(profile, **overrides)
-        torch.manual_seed(cfg.seed)
-        return PhaseSampledDiffusionModel(cfg)
-
-    def _check_spec(self) -> None:
-        super()._check_spec()
-        box = (tuple(self.spec.bounds.low), tuple(self.spec.bounds.high))
-        if box != (tuple(self.config.action_low), tuple(self.config.action_high)):
-            raise UserError(f"the one-stage network acts in the box low={list(self.config.action_low)}, "
-                             f"high={list(self.config.action_high)}; the task's Stage 2 box is low={list(box[0])}, "
-                             f"high={list(box[1])} (a one-stage policy runs from the initial pose under the one-stage "
-                             "task, ONE_STAGE_TASK: e.g. `rodforesight paired --variant NAME` or `reproduce`)")

@@ -213,12 +213,12 @@ def test_default_collection_meta_and_hash_unchanged(tmp_path, capsys):
 def test_branches_replay_each_trajectory_with_its_own_rod(diameter_set, tmp_path, capsys):
     import shutil
 
-    from rodforesight.policies.diffusion.policy import SHIPPED
+    from rodforesight.policies.diffusion.policy import DiffusionPolicy
 
     ckpt = tmp_path / "policy" / "best.safetensors"
     ckpt.parent.mkdir()
-    shutil.copy(SHIPPED, ckpt)
-    shutil.copy(SHIPPED.with_suffix(".json"), ckpt.with_suffix(".json"))
+    shutil.copy(DiffusionPolicy.shipped, ckpt)
+    shutil.copy(DiffusionPolicy.shipped.with_suffix(".json"), ckpt.with_suffix(".json"))
     out = tmp_path / "branches"
     args = ["branches", "--policy", str(ckpt), "--data", str(diameter_set), "--limit", "1", "--out", str(out)]
     assert main(args) == 0
@@ -235,8 +235,8 @@ def test_branches_replay_each_trajectory_with_its_own_rod(diameter_set, tmp_path
 
 
 def test_branches_refuse_a_full_task_set(full_task_set, tmp_path, capsys):
-    from rodforesight.policies.diffusion.policy import SHIPPED
+    from rodforesight.policies.diffusion.policy import DiffusionPolicy
 
-    assert main(["branches", "--policy", str(SHIPPED), "--data", str(full_task_set), "--out",
+    assert main(["branches", "--policy", str(DiffusionPolicy.shipped), "--data", str(full_task_set), "--out",
                  str(tmp_path / "b")]) == 2
     assert "is a full-task set" in capsys.readouterr().err

@@ -21,7 +21,8 @@ from torch import nn
 
 from rodforesight.policies.diffusion.configuration import DiffusionConfig
 from rodforesight.policies.diffusion.modeling import ChannelsLastUnet, DiffusionModel
-from rodforesight.policies.diffusion.policy import SHIPPED, DiffusionPolicy, observation_frames
+from rodforesight.policies.diffusion.policy import DiffusionPolicy
+from rodforesight.sdk.frames import observation_frames
 
 # ----------------------------------------------------------------------------- the straightforward reference
 
@@ -105,7 +106,7 @@ def random_frames(seed: int) -> torch.Tensor:
 # ----------------------------------------------------------------------------- tests
 
 
-@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped weights")
+@pytest.mark.skipif(not DiffusionPolicy.shipped.exists(), reason="no shipped weights")
 def test_shipped_policy_proposals_match_the_reference_to_1e5():
     """The real policy: fast proposals = reference proposals (same frames, same rng) to 1e-5."""
     policy = DiffusionPolicy()
@@ -115,14 +116,14 @@ def test_shipped_policy_proposals_match_the_reference_to_1e5():
         frames = torch.from_numpy(observation_frames(hist, policy.config))
         for seed in (0, 1):
             fast = policy.propose(hist, 8, np.random.default_rng(seed))
-            ref = reference_sample(policy.model, frames, policy_noise(policy.config, 8, seed)).numpy()
+            ref = reference_sample(policy.net, frames, policy_noise(policy.config, 8, seed)).numpy()
             np.testing.assert_allclose(fast, np.clip(ref.astype(np.float64), lo, hi), atol=1e-5, rtol=0)
-            modules = policy.model.sample(frames, policy_noise(policy.config, 8, seed), reference=True)
+            modules = policy.net.sample(frames, policy_noise(policy.config, 8, seed), reference=True)
             np.testing.assert_allclose(fast, np.clip(modules.numpy().astype(np.float64), lo, hi), atol=1e-5, rtol=0)
     frames = random_frames(3)
     noise = policy_noise(policy.config, 8, 5)
-    fast = policy.model.sample(frames, noise.clone())
-    torch.testing.assert_close(fast, reference_sample(policy.model, frames, noise), atol=1e-5, rtol=0)
+    fast = policy.net.sample(frames, noise.clone())
+    torch.testing.assert_close(fast, reference_sample(policy.net, frames, noise), atol=1e-5, rtol=0)
 
 
 @pytest.mark.parametrize("overrides, k", [

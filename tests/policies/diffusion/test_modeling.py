@@ -107,9 +107,9 @@ def test_shipped_policy_uses_its_observation_on_held_out_cells():
     observation-blind network cannot be."""
     from pathlib import Path
 
-    from rodforesight.policies.diffusion.policy import SHIPPED, DiffusionPolicy
+    from rodforesight.policies.diffusion.policy import DiffusionPolicy
 
-    model, manifest = DiffusionPolicy.load(SHIPPED)
+    model, manifest = DiffusionPolicy.load(DiffusionPolicy.shipped)
     data = np.load(Path(__file__).parent / "data" / "val_samples.npz")
     frames, actions = torch.from_numpy(data["frames"]), torch.from_numpy(data["actions"])
     n = len(frames)
