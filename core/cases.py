@@ -4,7 +4,8 @@ A case file is JSON: ``{"cases": [{"id", "material", "diameter_mm", "grasp", "ho
 "initial": {"x_mm", "z_mm", "d_mm", "theta_x_deg", "theta_z_deg"}, "seed"}, ...]}`` (extra keys are
 kept). ``hole_offset_mm`` places the hole relative to its nominal world position; ``initial`` is the
 rod's initial distal geometry in the hole frame. The sets are generated deterministically from a
-seed and committed, so they are fixed before any controller runs.
+seed and committed, so they are fixed before any controller runs. A case may name a built-in material or
+one of the materials it is validated against (a task's :meth:`~rodforesight.core.task.TaskSpec.material_names`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +22,7 @@ import numpy as np
 
 from rodforesight.core.errors import UserError
 
-from .materials import known_materials
+from .materials import MATERIALS
 
 INITIAL_KEYS = ("x_mm", "z_mm", "d_mm", "theta_x_deg", "theta_z_deg")
 
@@ -61,8 +63,9 @@ class InsertionCase:
         }
 
     @classmethod
-    def from_dict(cls, raw: Any, where: str = "case") -> InsertionCase:
-        """Validate one schema entry; errors name ``where`` (e.g. ``cases[3] (id 'a')``) and the field."""
+    def from_dict(cls, raw: Any, where: str = "case", materials: Collection[str] = MATERIALS) -> InsertionCase:
+        """Validate one schema entry against the material keys ``materials`` (default: the built-ins); errors
+        name ``where`` (e.g. ``cases[3] (id 'a')``) and the field."""
         if not isinstance(raw, dict):
             raise CaseFileError(f"{where}: must be an object, got {type(raw).__name__}")
         cid = raw.get("id")
@@ -82,11 +85,10 @@ class InsertionCase:
         if not isinstance(cid, str) or not cid:
             raise CaseFileError(f"{where}: field 'id' = {cid!r} must be a non-empty string")
         material = need("material")
-        known = known_materials()
-        if not isinstance(material, str) or material not in known:
+        if not isinstance(material, str) or material not in materials:
             raise CaseFileError(
-                f"{where}: field 'material' = {material!r} is unknown; allowed: {'|'.join(known)} (more with "
-                f"--materials FILE, the config key materials_file, or a materials plugin)"
+                f"{where}: field 'material' = {material!r} is unknown; allowed: {'|'.join(materials)} (more from "
+                f"a materials file, the configuration's materials table, or a materials plugin)"
             )
         diameter = number(need("diameter_mm"), "diameter_mm")
         if not 0.5 <= diameter <= 20.0:
@@ -119,8 +121,8 @@ class InsertionCase:
         return cls(cid, material, diameter, int(grasp), offset_t, tuple(init_t), seed, extras)
 
 
-def load_cases(path: str | Path) -> list[InsertionCase]:
-    """Read and validate a case file; duplicate ids are an error."""
+def load_cases(path: str | Path, materials: Collection[str] = MATERIALS) -> list[InsertionCase]:
+    """Read and validate a case file against the material keys ``materials``; duplicate ids are an error."""
     path = Path(path)
     try:
         raw = json.loads(path.read_text())
@@ -128,16 +130,16 @@ def load_cases(path: str | Path) -> list[InsertionCase]:
         raise CaseFileError(f"case file {str(path)!r} does not exist") from None
     except json.JSONDecodeError as exc:
         raise CaseFileError(f"case file {str(path)!r} is not valid JSON: {exc}") from None
-    return cases_from_obj(raw, source=str(path))
+    return cases_from_obj(raw, source=str(path), materials=materials)
 
 
-def cases_from_obj(raw: Any, source: str = "<cases>") -> list[InsertionCase]:
-    """Validate a parsed case document."""
+def cases_from_obj(raw: Any, source: str = "<cases>", materials: Collection[str] = MATERIALS) -> list[InsertionCase]:
+    """Validate a parsed case document against the material keys ``materials``."""
     if not isinstance(raw, dict) or not isinstance(raw.get("cases"), list):
         raise CaseFileError(f"{source}: top level must be an object with a list under 'cases'")
     cases, seen = [], set()
     for i, entry in enumerate(raw["cases"]):
-        case = InsertionCase.from_dict(entry, where=f"{source}: cases[{i}]")
+        case = InsertionCase.from_dict(entry, where=f"{source}: cases[{i}]", materials=materials)
         if case.id in seen:
             raise CaseFileError(f"{source}: cases[{i}]: duplicate id {case.id!r}")
         seen.add(case.id)

@@ -9,35 +9,22 @@ from __future__ import annotations
 import dataclasses
 import json
 import platform
-import re
 import sys
 import tomllib
-import types
-import typing
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from rodforesight.core.errors import UserError
-
 from .cases import CaseSetSpec
+from .errors import UserError
+from .materials import Material, material_table, materials_from_obj, read_materials_file
+from .registry import SLOT_ROLES, get_registry
+from .schema import Component, ConfigError, build
 from .specs import parse_value
 from .task import TaskSpec
 
 DEFAULT_CONFIG = Path(__file__).parent / "resources" / "default.toml"
-
-
-class ConfigError(UserError):
-    """An invalid configuration value; the message names the field."""
-
-
-@dataclass
-class Component:
-    """A pluggable part: ``type`` picks the registered implementation, ``options`` configure it."""
-
-    type: str
-    options: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -121,24 +108,29 @@ class RunConfig:
             raise ConfigError(f"seed={self.seed!r} must be an integer >= 0")
         if not self.output_dir.strip():
             raise ConfigError(f"output_dir={self.output_dir!r} must be a folder name")
-        self.use_materials()
+        self.task = dataclasses.replace(self.task, materials=self.own_materials() + plugin_materials())
 
-    def use_materials(self) -> None:
-        """Validate the config's own materials (``materials`` table, filled from ``materials_file`` on load)
-        and make them known to this process, so cases may name them; errors name material, field, value.
-
-        Called on construction, so a worker that rebuilds the config from plain data knows them too.
-        """
-        from .materials import materials_from_obj, register_materials
-
+    def own_materials(self) -> tuple[Material, ...]:
+        """The config's own materials (``materials`` table, filled from ``materials_file`` on load), validated;
+        errors name material, field, value. The task carries them, so a case may name them."""
         try:
-            register_materials(materials_from_obj({"materials": self.materials}, "materials"))
-        except ValueError as exc:
+            mats = tuple(materials_from_obj({"materials": self.materials}, "materials"))
+            material_table(mats)
+        except UserError as exc:
             raise ConfigError(str(exc)) from None
+        return mats
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data view (tuples become lists)."""
-        return json.loads(json.dumps(dataclasses.asdict(self), default=list))
+        """Plain-data view (tuples become lists); the task's materials are the ``materials`` table's and the
+        plugins', so they are left out of the task table."""
+        data = json.loads(json.dumps(dataclasses.asdict(self), default=list))
+        data["task"].pop("materials", None)
+        return data
+
+
+def plugin_materials() -> tuple[Material, ...]:
+    """The materials of the installed materials plugins."""
+    return tuple(mat for mat, _ in get_registry().materials().values())
 
 
 #: ``--set`` assignments that put the privileged geometry expert, without a world model, in place of the
@@ -153,109 +145,6 @@ COMPONENT_KINDS = {
     "world_model": "world_models",
     "selector": "selectors",
 }
-#: The role a plugin must have to fill each configuration slot (PluginSpec.role); plugins without a
-#: declared role fit any slot of their kind.
-SLOT_ROLES = {
-    "backend": "backend",
-    "segmenter": "segmenter",
-    "stage1": "stage1",
-    "stage2": "stage2",
-    "world_model": "world_model",
-    "selector": "selector",
-    "perception.renderer": "renderer",
-    "perception.estimator": "estimator",
-}
-
-
-def _check_type(value: Any, hint: Any, path: str) -> Any:
-    origin = typing.get_origin(hint)
-    if hint is Any:
-        return value
-    if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(hint)
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _check_type(value, a, path)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if errors else f"{path}={value!r} is invalid")
-    if dataclasses.is_dataclass(hint):
-        return build(hint, value, path)
-    if origin is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{path}={value!r} must be a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_check_type(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(f"{path}={value!r} must have {len(args)} entries")
-        pairs = enumerate(zip(value, args, strict=True))
-        return tuple(_check_type(v, a, f"{path}[{i}]") for i, (v, a) in pairs)
-    if origin is dict or hint is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{path}={value!r} must be a table")
-        return dict(value)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{path}={value!r} must be a number")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path}={value!r} must be an integer")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{path}={value!r} must be true or false")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{path}={value!r} must be a string")
-        return value
-    return value
-
-
-def build(cls: type, data: Any, path: str = "") -> Any:
-    """Build dataclass ``cls`` from nested plain data, checking keys and types at every level."""
-    if isinstance(data, cls):
-        return data
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path or 'config'} must be a table, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = set(data) - set(fields)
-    if unknown:
-        name = sorted(unknown)[0]
-        allowed = ", ".join(fields) or "none (it takes no options)"
-        raise ConfigError(f"unknown field {_join(path, name)!r}; allowed: {allowed}")
-    kwargs = {k: _check_type(v, hints[k], _join(path, k)) for k, v in data.items()}
-    try:
-        return cls(**kwargs)
-    except ConfigError:
-        raise
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(_locate(path, str(exc), fields)) from None
-
-
-def _locate(path: str, message: str, fields: dict[str, Any]) -> str:
-    """A dataclass's own error with the config path: ``xz_mm=-1 ...`` -> ``cases.in_distribution.xz_mm=-1 ...``."""
-    head = re.match(r"^([A-Za-z_][\w.]*)(?=[=\[])", message)
-    if head and path:
-        name = head.group(1)
-        last = path.rsplit(".", 1)[-1]
-        if name.split(".")[0] in fields:
-            return f"{path}.{message}"
-        if name.startswith(last + ".") and name.split(".")[1] in fields:
-            return f"{path}{message[len(last):]}"
-    return f"{path or 'config'}: {message}"
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -317,7 +206,7 @@ def load_config(
 
 
 def _with_file_materials(inline: Any, file: Any) -> dict[str, Any]:
-    from .materials import read_materials_file
+
 
     if not isinstance(file, str):
         raise ConfigError(f"materials_file={file!r} must be a string (a TOML or JSON file)")

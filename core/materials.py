@@ -10,7 +10,10 @@ H = (σ_u − σ_y) / ε_f.
 
 Materials beyond the five come from a materials file (TOML or JSON, ``--materials FILE`` or the config
 key ``materials_file``), a config's ``[materials.NAME]`` tables, or a plugin's ``rodforesight_materials``
-hook; all pass the same :class:`Material` validation, and :func:`get_material` finds every one::
+hook; all pass the same :class:`Material` validation. Nothing here is process-wide: a run's configuration
+gathers its materials (its own and the plugins') into the task (:attr:`TaskSpec.materials
+<rodforesight.core.task.TaskSpec>`), and :func:`get_material` looks a name up among the built-ins and the
+table it is given::
 
     [materials.ti6al4v]                 # {"materials": {"ti6al4v": {...}}} in JSON
     young = 113.8e9                     # Pa (SI units throughout, as in Material)
@@ -120,7 +123,6 @@ TRAINING_MATERIALS = ("aisi304", "c11000", "carbon_epoxy")
 TEST_MATERIALS = ("al6061_t6", "pa66")
 
 
-_REGISTERED: dict[str, Material] = {}
 MATERIAL_FIELDS = tuple(f.name for f in fields(Material) if f.name != "name")
 REQUIRED_FIELDS = ("young", "poisson", "density", "yield_stress", "hardening_modulus")
 
@@ -188,42 +190,24 @@ def read_materials_file(path: str | Path) -> dict[str, dict[str, Any]]:
     return {m.name: {f: getattr(m, f) for f in MATERIAL_FIELDS} for m in mats}
 
 
-def register_materials(materials: list[Material]) -> None:
-    """Make materials known to this process (a case may then name them); built-in names are refused."""
+def material_table(materials: Any = ()) -> dict[str, Material]:
+    """Materials by name: ``materials`` (Material objects) after the built-ins; a different definition under
+    a built-in name is an error naming it."""
+    out = dict(MATERIALS)
     for m in materials:
         if not isinstance(m, Material):
             raise UserError(f"{m!r} is not a Material")
-        if m.name in MATERIALS:
-            if m == MATERIALS[m.name]:
-                continue
+        if m.name in MATERIALS and m != MATERIALS[m.name]:
             raise UserError(f"material {m.name!r} is built in; choose another name")
-        _REGISTERED[m.name] = m
+        out.setdefault(m.name, m)
+    return out
 
 
-def forget_materials() -> None:
-    """Drop every material registered from files or configs (built-ins and plugin materials stay); for
-    tests and long-lived processes that switch configurations."""
-    _REGISTERED.clear()
-
-
-def _plugin_materials() -> dict[str, Material]:
-    from .registry import get_registry
-
-    return {name: mat for name, (mat, _) in get_registry().materials().items()}
-
-
-def known_materials() -> dict[str, Material]:
-    """Every material a case may name: the five built-ins, registered ones (files, configs) and plugin ones."""
-    return {**_plugin_materials(), **_REGISTERED, **MATERIALS}
-
-
-def get_material(name: str) -> Material:
-    """Look up a material by its key, with an error that lists the known keys."""
+def get_material(name: str, materials: Any = ()) -> Material:
+    """A material by key among the built-ins and ``materials``, with an error that lists the known keys."""
     if name in MATERIALS:
         return MATERIALS[name]
-    if name in _REGISTERED:
-        return _REGISTERED[name]
-    known = known_materials()
+    known = material_table(materials)
     try:
         return known[name]
     except KeyError:

@@ -30,8 +30,8 @@ from typing import Any
 import pluggy
 
 from . import hookspecs
-from .config import Component, ConfigError, build
 from .hookspecs import PROJECT, PluginSpec, api_problem
+from .schema import Component, ConfigError, build
 
 KINDS: dict[str, tuple[str, str]] = {
     "backends": ("rodforesight.backends", "rodforesight_backends"),
@@ -62,6 +62,20 @@ class PluginError(LookupError):
 def normalise_dist(name: str) -> str:
     """A distribution name in PEP 503 normal form (``My_Dist`` and ``my-dist`` are the same)."""
     return re.sub(r"[-_.]+", "-", name).lower()
+
+
+#: The role a plugin must have to fill each configuration slot (PluginSpec.role); plugins without a
+#: declared role fit any slot of their kind.
+SLOT_ROLES = {
+    "backend": "backend",
+    "segmenter": "segmenter",
+    "stage1": "stage1",
+    "stage2": "stage2",
+    "world_model": "world_model",
+    "selector": "selector",
+    "perception.renderer": "renderer",
+    "perception.estimator": "estimator",
+}
 
 
 def singular(kind: str) -> str:
@@ -320,11 +334,9 @@ class Registry:
 
         ``component`` is a :class:`Component` (or a bare name: no options); ``slot`` names the
         configuration field in errors (e.g. ``backend``) and, with ``role`` (default: the slot's role
-        from :data:`rodforesight.core.config.SLOT_ROLES`), the role check; ``context`` are the
+        from :data:`SLOT_ROLES`), the role check; ``context`` are the
         keyword arguments the caller supplies (``task``, ``resolution``, ...), never user options.
         """
-        from .config import SLOT_ROLES
-
         field = f"{slot}.type" if isinstance(component, Component) else slot
         comp = component if isinstance(component, Component) else Component(component)
         where = slot or f"{singular(kind)} {comp.type!r}"

@@ -15,7 +15,7 @@ import numpy as np
 from rodforesight.core.errors import UserError
 
 from .geometry import radial_error, tilt_error
-from .materials import Material, get_material
+from .materials import Material, get_material, material_table
 
 AXES = ("x", "y", "z")
 WORKPIECE_STREAM = 0xB04E  # second entropy word of a case's workpiece draws (HoleSpec.face_normal)
@@ -408,6 +408,12 @@ class TaskSpec:
     gravity_mps2: tuple[float, float, float] = (0.0, 0.0, -9.81)
     stage1: Stage1Spec = field(default_factory=Stage1Spec)
     stage2: Stage2Spec = field(default_factory=Stage2Spec)
+    #: materials beyond the built-ins a case may name; a run's configuration fills it from its ``materials``
+    #: table and the materials plugins (it is not a configuration key of its own)
+    materials: tuple[Material, ...] = field(default=(), repr=False)
+
+    def __post_init__(self) -> None:
+        material_table(self.materials)
 
     def with_diameter(self, diameter_mm: float) -> TaskSpec:
         """The same task for a rod of another diameter (clearance kept)."""
@@ -415,10 +421,13 @@ class TaskSpec:
 
         return replace(self, rod=replace(self.rod, diameter_mm=float(diameter_mm)))
 
-    @staticmethod
-    def material(name: str) -> Material:
-        """Material by key (see :mod:`rodforesight.core.materials`)."""
-        return get_material(name)
+    def material(self, name: str) -> Material:
+        """Material by key among the built-ins and this task's :attr:`materials`."""
+        return get_material(name, self.materials)
+
+    def material_names(self) -> tuple[str, ...]:
+        """Every material key a case of this task may name."""
+        return tuple(material_table(self.materials))
 
 
 

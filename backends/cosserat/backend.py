@@ -25,7 +25,6 @@ from rodforesight.core.errors import UserError
 from ...core.backend import Capabilities, RodBackend, StaticsProblem, StaticsResult, StepInfo
 from ...core.cases import InsertionCase
 from ...core.geometry import Geometry, frame_from_tangent, g_from_tip, straight_pose
-from ...core.materials import get_material
 from ...core.physics.limit import limit_reason, stall_fraction
 from ...core.task import TaskSpec
 from .assembly import History, Loads, RodModel
@@ -126,7 +125,7 @@ class CosseratBackend(RodBackend):
                 else None
             )
             self._models[key] = RodModel(
-                get_material(material),
+                t.material(material),
                 L,
                 r,
                 np.linspace(0.0, L, self.elements + 1),

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Collection
 from pathlib import Path
 
 from rodforesight.core.cases import InsertionCase, cases_from_obj, find_case
-from rodforesight.core.config import RunConfig, load_config
+from rodforesight.core.config import RunConfig, load_config, plugin_materials
 from rodforesight.core.errors import UserError
 from rodforesight.core.files import check_file, check_out_dir, load_json_checked, read_text_checked
+from rodforesight.core.materials import material_table
 from rodforesight.core.task import TaskSpec
 
 CASES_DIR = Path(__file__).resolve().parents[1] / "resources" / "cases"
@@ -167,19 +169,23 @@ def add_case_args(p: argparse.ArgumentParser, default_set: str = "in_distributio
     p.set_defaults(default_case_set=default_set)
 
 
-def cases_from_args(args: argparse.Namespace) -> list[InsertionCase]:
-    """Cases named by ``--cases``/``--case``."""
+def cases_from_args(args: argparse.Namespace, materials: Collection[str]) -> list[InsertionCase]:
+    """Cases named by ``--cases``/``--case``, validated against the material keys ``materials`` (the run
+    configuration's: ``cfg.task.material_names()``)."""
     path = args.cases or (cases_dir() / f"{args.default_case_set}.json")
-    cases = checked_cases(path)
+    cases = checked_cases(path, materials)
     if getattr(args, "case", None):
         cases = [find_case(cases, args.case)]
     return cases
 
 
-def checked_cases(path: str | Path, allow_empty: bool = False) -> list[InsertionCase]:
+def checked_cases(path: str | Path, materials: Collection[str] | None = None,
+                  allow_empty: bool = False) -> list[InsertionCase]:
     """The cases of a case file once the file passes the checks (exists, a file, readable, UTF-8, size,
-    nesting); an empty case set is refused unless ``allow_empty``."""
-    cases = cases_from_obj(load_json_checked(path, "case file"), source=str(path))
+    nesting), validated against the material keys ``materials`` (default: the built-ins and the plugins');
+    an empty case set is refused unless ``allow_empty``."""
+    names = materials if materials is not None else tuple(material_table(plugin_materials()))
+    cases = cases_from_obj(load_json_checked(path, "case file"), source=str(path), materials=names)
     if not cases and not allow_empty:
         raise UserError(f"case file {str(path)!r} holds no cases")
     return cases

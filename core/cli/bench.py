@@ -237,7 +237,7 @@ def run_perception(args: argparse.Namespace) -> int:
     from rodforesight.core.learning.benchmark import cpu_model, load_average
 
     cfg = config_from_args(args)
-    cases = cases_from_args(args)[: args.limit]
+    cases = cases_from_args(args, cfg.task.material_names())[: args.limit]
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     reference = _reference_paths() if args.reference else None

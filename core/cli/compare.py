@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--reference={ref_name!r} is not among --backends={names}")
     if args.cases is None and args.case is None:
         args.case = "id-000"  # one in-distribution case unless told otherwise
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     out = out_dir(args.out)
     options = CompareOptions(args.max_steps, args.target_depth_mm, args.misalign_mm, args.misalign_deg,
                              args.contact_gap_mm, args.tolerance_mm, not args.no_end_cases)

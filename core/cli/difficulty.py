@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Sweep the cells and print the table."""
     cfg = config_from_args(args)
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     if args.limit is not None:
         if args.limit < 1:
             raise UserError(f"--limit={args.limit} must be >= 1")

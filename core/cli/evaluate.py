@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate and print the table (or JSON summary)."""
     cfg = config_from_args(args)
     validate_components(cfg, get_registry())
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     if args.limit is not None:
         cases = cases[: args.limit]
     out = out_dir(args.out)

@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run Stage 1 on every case and print the hand-off table (or the JSON summary)."""
     cfg = config_from_args(args)
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     if args.limit is not None:
         cases = cases[: args.limit]
     out = out_dir(args.out)

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the variants and print the tables."""
     cfg = config_from_args(args)
     variants = [parse_variant(s) for s in args.variant] if args.variant else default_variants(cfg)
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     if args.limit is not None:
         cases = cases[: args.limit]
     out = out_dir(args.out)

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Evaluate every (resolution, sensing, segmenter, region) and print a table or JSON."""
     cfg = config_from_args(args)
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     if args.out:
         out_dir(args.out)
     report = perception_report(cfg, cases, args.resolutions, args.segmenters, args.frames, args.sensing)

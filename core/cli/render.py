@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     reg = get_registry()
     out = out_dir(args.out)
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     written = {}
     for case in cases:
         task = case_task(cfg.task, case)

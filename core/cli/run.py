@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     validate_components(cfg, get_registry())
-    all_cases = checked_cases(args.cases or cases_dir() / "in_distribution.json")
+    all_cases = checked_cases(args.cases or cases_dir() / "in_distribution.json", cfg.task.material_names())
     ids = args.case or (DEFAULT_CASES if not args.cases else [c.id for c in all_cases[:6]])
     cases = [find_case(all_cases, i) for i in ids]
     out = out_dir(args.out or Path(cfg.output_dir) / f"run-seed{cfg.seed}")

@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Reset the env at the case, step every action until the episode ends, write trajectory + plot."""
     cfg = config_from_args(args)
-    cases = cases_from_args(args)
+    cases = cases_from_args(args, cfg.task.material_names())
     if len(cases) != 1:
         raise UserError("simulate needs exactly one case: pass --case ID")
     case = cases[0]

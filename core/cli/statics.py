@@ -8,6 +8,7 @@ import math
 from dataclasses import replace
 
 from rodforesight.core.backend import CapabilityError, StaticsProblem
+from rodforesight.core.config import plugin_materials
 from rodforesight.core.materials import (
     GPA,
     MPA,
@@ -15,7 +16,6 @@ from rodforesight.core.materials import (
     get_material,
     materials_from_obj,
     read_materials_file,
-    register_materials,
 )
 from rodforesight.core.registry import get_registry
 
@@ -87,10 +87,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def material_from_args(args: argparse.Namespace) -> Material:
-    """The named material (after registering those of ``--materials FILE``) with any custom constants applied."""
+    """The named material (a built-in, a plugin's or one of ``--materials FILE``) with any custom constants
+    applied."""
+    extra = list(plugin_materials())
     if getattr(args, "materials", None):
-        register_materials(materials_from_obj({"materials": read_materials_file(args.materials)}, args.materials))
-    m = get_material(args.material)
+        extra += materials_from_obj({"materials": read_materials_file(args.materials)}, args.materials)
+    m = get_material(args.material, extra)
     changes = {}
     if args.young_gpa is not None:
         changes["young"] = args.young_gpa * GPA

@@ -193,7 +193,7 @@ def record_demo(job: CollectJob, controller: bool = False) -> Demonstration:
     selector) and the samples of an episode it fails are kept too: the states a controller reaches,
     for training where it is used."""
     cfg = build(RunConfig, job.config)
-    case = InsertionCase.from_dict(job.case)
+    case = InsertionCase.from_dict(job.case, materials=cfg.task.material_names())
     c = components(cfg, case.diameter_mm)
     task = c["task"]
     plant = RecordingPlant(c["plant"])
@@ -218,7 +218,7 @@ def record_demo(job: CollectJob, controller: bool = False) -> Demonstration:
 def collect_job(job: CollectJob) -> dict[str, Any]:
     """Run one demonstration; the samples if the expert succeeded, else the failure reason."""
     demo = record_demo(job)
-    result, case = demo.result, InsertionCase.from_dict(job.case)
+    result, case = demo.result, InsertionCase.from_dict(job.case, materials=demo.parts["task"].material_names())
     base = {"index": job.index, "case_id": case.id, "success": result.success, "failure": result.failure,
             "stage1_steps": result.stage1_steps, "stage2_steps": result.stage2_steps}
     full = is_full_task(demo.parts["stage2"])

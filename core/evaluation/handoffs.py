@@ -55,7 +55,7 @@ def _stage1_parts(cfg: RunConfig, diameter_mm: float) -> tuple[Any, Any, Any]:
 def handoff_job(job: HandoffJob) -> dict[str, Any]:
     """Executor entry point: Stage 1 of one case with the case's episode seed; its hand-off record."""
     cfg = build(RunConfig, job.config)
-    case = InsertionCase.from_dict(job.case)
+    case = InsertionCase.from_dict(job.case, materials=cfg.task.material_names())
     task, plant, servo = _stage1_parts(cfg, case.diameter_mm)
     t0 = time.perf_counter()
     result = EpisodeResult(case.id, case.material)

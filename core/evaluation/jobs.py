@@ -47,8 +47,8 @@ def run_case(case: InsertionCase, cfg: RunConfig, trace: bool = False) -> Episod
 
 def episode_job(job: EpisodeJob) -> EpisodeResult:
     """Executor entry point: rebuild case and config from plain data and run the episode."""
-    cfg = build(RunConfig, job.config)  # first: it registers the config's own materials, which the case may name
-    case = InsertionCase.from_dict(job.case)
+    cfg = build(RunConfig, job.config)
+    case = InsertionCase.from_dict(job.case, materials=cfg.task.material_names())
     result = run_case(case, cfg, trace=job.keep_trace)
     if not job.keep_steps:
         result.steps = []

@@ -188,8 +188,8 @@ def check_paired(cfg: RunConfig, variants: Sequence[Stage2Variant], diameter_mm:
 def paired_job(job: PairedJob) -> dict[str, Any]:
     """Executor entry point: Stage 1 once, then each staged variant's Stage 2 from the committed hand-off;
     each one-stage variant from the case's initial pose (whatever Stage 1 did)."""
-    cfg = build(RunConfig, job.config)  # first: it registers the config's own materials, which the case may name
-    case = InsertionCase.from_dict(job.case)
+    cfg = build(RunConfig, job.config)
+    case = InsertionCase.from_dict(job.case, materials=cfg.task.material_names())
     registry = get_registry()
     direct = [v for v in job.variants if is_one_stage(v, registry)]
     staged = [v for v in job.variants if v not in direct]

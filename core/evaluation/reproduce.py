@@ -77,7 +77,7 @@ def run_row(row: Row, base: dict[str, Any], available: dict[str, Stage2Variant |
             progress: bool = True) -> dict[str, Any]:
     """One row's paired run (resumable per case and per controller) and its report files."""
     cfg = _row_config(base, row)
-    cases: list[InsertionCase] = load_cases(cases_file)
+    cases: list[InsertionCase] = load_cases(cases_file, cfg.task.material_names())
     n = min(x for x in (row.limit, limit, len(cases)) if x is not None)
     cases = cases[:n]
     wanted = _wanted(row, only_variants)

@@ -19,7 +19,8 @@ from rodforesight.core.cases import (
     load_cases,
 )
 from rodforesight.core.cli.arguments import cases_dir
-from rodforesight.core.materials import Material, forget_materials, get_material, register_materials
+from rodforesight.core.materials import Material, get_material
+from rodforesight.core.task import TaskSpec
 
 
 def test_committed_sets_regenerate_byte_identically():
@@ -108,19 +109,17 @@ def _case(material: str) -> dict:
             "initial": {"x_mm": 1, "z_mm": 2, "d_mm": -70, "theta_x_deg": 3, "theta_z_deg": 4}, "seed": 0}
 
 
-def test_registered_material_is_accepted_and_unknown_one_names_the_ways_to_add_it():
-    forget_materials()
-    with pytest.raises(CaseFileError, match=r"'material' = 'inconel718' is unknown; allowed: aisi304\|.*--materials"):
+def test_a_given_material_is_accepted_and_an_unknown_one_names_the_ways_to_add_it():
+    unknown = r"'material' = 'inconel718' is unknown; allowed: aisi304\|.*materials file"
+    with pytest.raises(CaseFileError, match=unknown):
         InsertionCase.from_dict(_case("inconel718"))
-    register_materials([Material("inconel718", 200e9, 0.29, 8190.0, 1030e6, 1.5e9, "custom", "test")])
-    try:
-        assert cases_from_obj({"cases": [_case("inconel718")]})[0].material == "inconel718"
-        assert get_material("inconel718").yield_stress == 1030e6
-        with pytest.raises(ValueError, match="'aisi304' is built in"):
-            register_materials([Material("aisi304", 1e9, 0.3, 1000.0, 1e6, 0.0)])
-    finally:
-        forget_materials()
-    with pytest.raises(CaseFileError, match="unknown"):
+    inconel = Material("inconel718", 200e9, 0.29, 8190.0, 1030e6, 1.5e9, "custom", "test")
+    task = TaskSpec(materials=(inconel,))
+    assert cases_from_obj({"cases": [_case("inconel718")]}, materials=task.material_names())[0].material == "inconel718"
+    assert task.material("inconel718").yield_stress == 1030e6 and get_material("inconel718", [inconel]) == inconel
+    with pytest.raises(ValueError, match="'aisi304' is built in"):
+        TaskSpec(materials=(Material("aisi304", 1e9, 0.3, 1000.0, 1e6, 0.0),))
+    with pytest.raises(CaseFileError, match="unknown"):  # nothing was made known process-wide
         InsertionCase.from_dict(_case("inconel718"))
 
 

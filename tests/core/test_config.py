@@ -17,7 +17,7 @@ from rodforesight.core.config import (
     validate_components,
     write_run_manifest,
 )
-from rodforesight.core.materials import get_material, known_materials
+from rodforesight.core.materials import MATERIALS, get_material
 from rodforesight.core.registry import get_registry
 
 
@@ -144,21 +144,25 @@ source = "ASM, Ti-6Al-4V annealed"
 """
 
 
-def test_materials_file_is_read_into_the_config_and_registered(tmp_path):
+def test_materials_file_is_read_into_the_config_and_its_task(tmp_path):
     f = tmp_path / "alloys.toml"
     f.write_text(ALLOY)
     cfg = load_config(materials_file=f)
     assert cfg.materials["ti6al4v"]["young"] == 113.8e9 and cfg.materials_file == str(f)
-    assert get_material("ti6al4v").density == 4430.0 and "ti6al4v" in known_materials()
+    assert cfg.task.material("ti6al4v").density == 4430.0 and "ti6al4v" in cfg.task.material_names()
+    with pytest.raises(ValueError, match="'ti6al4v' is unknown"):  # nothing was made known process-wide
+        get_material("ti6al4v")
+    assert "materials" not in cfg.to_dict()["task"]  # the top-level table is the one source
     rebuilt = build(RunConfig, cfg.to_dict())  # a worker rebuilding the config from plain data
-    assert rebuilt.materials == cfg.materials
+    assert rebuilt.materials == cfg.materials and rebuilt.task.material("ti6al4v") == cfg.task.material("ti6al4v")
+    assert RunConfig().task.material_names() == tuple(MATERIALS)  # a default config knows the built-ins
     j = tmp_path / "alloys.json"
     j.write_text(json.dumps({"materials": {"ti_json": {**cfg.materials["ti6al4v"], "role": "custom"}}}))
     f2 = tmp_path / "run.toml"
     f2.write_text(f'materials_file = "{j}"\n[materials.inline_alloy]\nyoung = 70e9\npoisson = 0.3\n'
                   f'density = 2700.0\nyield_stress = 200e6\nhardening_modulus = 0.5e9\n')
     cfg2 = load_config(f2)
-    assert set(cfg2.materials) == {"ti_json", "inline_alloy"} and get_material("inline_alloy").young == 70e9
+    assert set(cfg2.materials) == {"ti_json", "inline_alloy"} and cfg2.task.material("inline_alloy").young == 70e9
 
 
 @pytest.mark.parametrize(

@@ -114,3 +114,29 @@ def test_the_layering_check_sees_a_violation(tmp_path, monkeypatch):
     monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: src if self == fake else "")
     names = _imports(fake)
     assert "rodforesight.core.rollout.env" in names and "rodforesight.backends" in names
+
+
+def test_the_contracts_import_each_other_without_a_cycle():
+    """The modules at ``core/`` form a DAG, counting imports inside functions too: a cycle (cases ->
+    materials -> registry -> config -> cases) means no module of it can be understood or loaded alone."""
+    modules = {p.stem: p for p in CORE_DIR.glob("*.py") if p.stem != "__init__"}
+    edges = {}
+    for name, path in modules.items():
+        targets = {n.split(".")[2] for n in _imports(path) if n.startswith("rodforesight.core.") and n.count(".") >= 2}
+        edges[name] = sorted(t for t in targets if t in modules and t != name)
+    state: dict[str, int] = {}
+
+    def visit(node: str, trail: list[str]) -> list[str] | None:
+        state[node] = 1
+        for nxt in edges[node]:
+            if state.get(nxt) == 1:
+                return [*trail, node, nxt]
+            if nxt not in state and (found := visit(nxt, [*trail, node])):
+                return found
+        state[node] = 2
+        return None
+
+    for start in sorted(modules):
+        if start not in state and (cycle := visit(start, [])):
+            raise AssertionError(" -> ".join(cycle[cycle.index(cycle[-1]):]))
+    assert edges["cases"] == ["errors", "materials"] and "registry" not in edges["materials"]

@@ -192,12 +192,13 @@ def test_plugin_command_is_added_and_runs_and_cannot_replace_a_builtin(clash_sit
 def test_plugin_material_is_usable_by_cases_and_builtin_name_is_kept(clash_site):
     code = (
         "import warnings\nwarnings.simplefilter('always')\n"
-        "from rodforesight.core.materials import get_material\n"
+        "from rodforesight.core.config import RunConfig\n"
         "from rodforesight.core.cases import InsertionCase\n"
+        "task = RunConfig().task\n"
         "c = InsertionCase.from_dict({'id': 'a', 'material': 'clash_alloy', 'diameter_mm': 4.0, 'grasp': 0,\n"
         "    'hole_offset_mm': [0, 0, 0], 'initial': {'x_mm': 0, 'z_mm': 0, 'd_mm': -70, 'theta_x_deg': 0,\n"
-        "    'theta_z_deg': 0}, 'seed': 0})\n"
-        "print(get_material(c.material).young, get_material('aisi304').young)\n"
+        "    'theta_z_deg': 0}, 'seed': 0}, materials=task.material_names())\n"
+        "print(task.material(c.material).young, task.material('aisi304').young)\n"
     )
     proc = _run(code, clash_site)
     assert proc.returncode == 0, proc.stderr

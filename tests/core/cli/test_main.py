@@ -8,7 +8,6 @@ import pytest
 
 from rodforesight.core.cli.arguments import cases_dir
 from rodforesight.core.cli.main import main
-from rodforesight.core.materials import forget_materials
 
 
 def test_cases_generate_check_and_list(capsys):
@@ -101,7 +100,6 @@ def test_materials_file_alloy_runs_statics_and_an_evaluate_case(tmp_path, capsys
     assert exit_info.value.code == 2
     assert "argument --diameter-mm: -4 must be > 0" in capsys.readouterr().err
 
-    forget_materials()  # a fresh process would not know the alloy
     src = json.loads((cases_dir() / "in_distribution.json").read_text())
     case = {**src["cases"][0], "id": "ti-000", "material": "ti6al4v"}
     cases = tmp_path / "ti.json"
