@@ -231,9 +231,10 @@ class _Model:
         # band drive: all six coordinates of each band node follow offset user functions
         gnode = mbs.AddNode(NodePointGround())
         mg = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=gnode, coordinate=0))
-        self.drive_start = np.zeros((len(self.band), 6))
-        self.drive_end = np.zeros((len(self.band), 6))
+        self.drive_rest = np.zeros((len(self.band), 6))
+        self.drive_motion: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.drive_t = (0.0, 1.0)
+        self._drive_cache: tuple[float, np.ndarray] | None = None
         for j, i in enumerate(self.band):
             for c in range(6):
                 mc = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self.nodes[i], coordinate=c))
@@ -317,11 +318,33 @@ class _Model:
     # -- user functions ------------------------------------------------------------------------------
     def _drive_fn(self, j: int, c: int):
         def fn(mbs, t, itemNumber, lOffset):
-            t0, dt = self.drive_t
-            f = min(1.0, max(0.0, (t - t0) / dt))
-            return float(self.drive_start[j, c] + f * (self.drive_end[j, c] - self.drive_start[j, c]))
+            return float(self.drive_at(t)[j, c])
 
         return fn
+
+    def drive(self, position_mm: np.ndarray, rotation: np.ndarray, action: np.ndarray, t0: float, dt: float) -> None:
+        """Make the band follow one control: from the gripper pose, ``action[:3]`` mm and the rotation vector
+        ``action[3:]`` degrees (world frame), at constant rate from time ``t0`` over ``dt``."""
+        a = np.asarray(action, dtype=float)
+        self.drive_motion = (np.asarray(position_mm, dtype=float), np.asarray(rotation, dtype=float), a[:3],
+                             np.radians(a[3:]))
+        self.drive_t = (float(t0), float(dt))
+        self._drive_cache = None
+
+    def drive_at(self, t: float) -> np.ndarray:
+        """The band nodes' coordinates at time ``t``: :meth:`band_targets` of the gripper pose after the
+        fraction of the control elapsed, so a control cut at any fraction leaves the band exactly where the
+        committed gripper pose holds it (one evaluation per distinct time, shared by the 6 × band drives)."""
+        if self.drive_motion is None:
+            return self.drive_rest
+        if self._drive_cache is None or self._drive_cache[0] != t:
+            from rodforesight.core.geometry import rotvec_to_matrix
+
+            t0, dt = self.drive_t
+            f = min(1.0, max(0.0, (t - t0) / dt))
+            c0, R0, da, dR = self.drive_motion
+            self._drive_cache = (t, self.band_targets(c0 + f * da, rotvec_to_matrix(f * dR) @ R0))
+        return self._drive_cache[1]
 
     def contact_points(self, q: np.ndarray, v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (m, m/s) of every contact point for coordinates ``q``."""
@@ -598,7 +621,8 @@ class ExudynBackend(RodBackend):
     def step(self, state: ExudynState, action: np.ndarray, dt: float = 0.05) -> tuple[ExudynState, StepInfo]:
         """One control interval with generalized-alpha; a failed solve returns the input state.
 
-        The band follows the gripper linearly in time over the whole control. With a force-limited robot
+        The gripper moves at constant rate over the whole control (translation and rotation vector), and the
+        band is held at its exact pose at every time (:meth:`_Model.drive_at`). With a force-limited robot
         the control is solved in ``limit_pieces`` time slices; a slice whose grasp reaction passes the limit
         is solved again from its start (the saved coordinates and velocities) up to a bisected time
         (:func:`~rodforesight.core.physics.limit.control_motion`): the gripper has then executed that
@@ -613,11 +637,8 @@ class ExudynBackend(RodBackend):
         if bad:
             return state, StepInfo(False, substeps=0, reason=bad)
         m = self._model(state.key)
-        c1 = state.gripper_position_mm + a[:3]
         dR = np.radians(a[3:])
-        m.drive_start = m.band_targets(state.gripper_position_mm, state.gripper_rotation)
-        m.drive_end = m.band_targets(c1, rotvec_to_matrix(dR) @ state.gripper_rotation)
-        m.drive_t = (state.time, dt)
+        m.drive(state.gripper_position_mm, state.gripper_rotation, a, state.time, dt)
         steps = max(1, int(round(dt / self.options.step_size)))
         effort = {"steps": 0, "attempts": 0, "newton": 0}
         t0 = time.perf_counter()
