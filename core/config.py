@@ -108,7 +108,12 @@ class RunConfig:
             raise ConfigError(f"seed={self.seed!r} must be an integer >= 0")
         if not self.output_dir.strip():
             raise ConfigError(f"output_dir={self.output_dir!r} must be a folder name")
-        self.task = dataclasses.replace(self.task, materials=self.own_materials() + plugin_materials())
+        known = self.own_materials() + plugin_materials()
+        stray = [m.name for m in self.task.materials if m not in known]
+        if stray:
+            raise ConfigError(f"task.materials holds {stray[0]!r}: a run's materials come from its materials table "
+                              f"(or materials_file, or a materials plugin); define it there")
+        self.task = dataclasses.replace(self.task, materials=known)
 
     def own_materials(self) -> tuple[Material, ...]:
         """The config's own materials (``materials`` table, filled from ``materials_file`` on load), validated;

@@ -19,6 +19,7 @@ from rodforesight.core.config import (
 )
 from rodforesight.core.materials import MATERIALS, get_material
 from rodforesight.core.registry import get_registry
+from rodforesight.core.task import TaskSpec
 
 
 def test_defaults_match_the_paper():
@@ -156,6 +157,9 @@ def test_materials_file_is_read_into_the_config_and_its_task(tmp_path):
     rebuilt = build(RunConfig, cfg.to_dict())  # a worker rebuilding the config from plain data
     assert rebuilt.materials == cfg.materials and rebuilt.task.material("ti6al4v") == cfg.task.material("ti6al4v")
     assert RunConfig().task.material_names() == tuple(MATERIALS)  # a default config knows the built-ins
+    stray = TaskSpec(materials=(rebuilt.task.material("ti6al4v"),))
+    with pytest.raises(ConfigError, match="task.materials holds 'ti6al4v': a run's materials come from its"):
+        RunConfig(task=stray)  # it would be lost when a worker rebuilds the config from plain data
     j = tmp_path / "alloys.json"
     j.write_text(json.dumps({"materials": {"ti_json": {**cfg.materials["ti6al4v"], "role": "custom"}}}))
     f2 = tmp_path / "run.toml"
