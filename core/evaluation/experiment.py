@@ -196,16 +196,10 @@ def load_experiment(spec: str | Path = "paper") -> Experiment:
     return Experiment(path, controllers, rows)
 
 
-def _weights_option(reg: Any, kind: str, name: str) -> str | None:
-    """The option through which a component takes weights (``checkpoint``/``checkpoints``), or None."""
+def _option_fields(reg: Any, kind: str, name: str) -> set[str]:
+    """The option names a registered component declares (none without an options class)."""
     cls = reg.options_class(kind, name)
-    fields = getattr(cls, "__dataclass_fields__", {}) if cls is not None else {}
-    return next((f for f in ("checkpoint", "checkpoints") if f in fields), None)
-
-
-def _takes_threads(reg: Any, kind: str, name: str) -> bool:
-    cls = reg.options_class(kind, name)
-    return cls is not None and "threads" in getattr(cls, "__dataclass_fields__", {})
+    return set(getattr(cls, "__dataclass_fields__", {})) if cls is not None else set()
 
 
 def _weight_set_file(reg: Any, kind: str, name: str, weight_set: str) -> Path | None:
@@ -232,8 +226,9 @@ def resolve(controller: Controller, *, profile: str = "compact", weights: dict[s
         if name not in reg.names(kind):
             hint = f" ({controller.install})" if controller.install else ""
             return f"{singular(kind)} {name!r} is not installed{hint}"
-        options: dict[str, Any] = {"threads": threads} if _takes_threads(reg, kind, name) else {}
-        option = _weights_option(reg, kind, name)
+        fields = _option_fields(reg, kind, name)
+        options: dict[str, Any] = {"threads": threads} if "threads" in fields else {}
+        option = next((f for f in ("checkpoint", "checkpoints") if f in fields), None)  # how it takes weights
         if option is not None:
             key = f"{weight_set}/{name}" if weight_set else name
             given = weights.get(key)
