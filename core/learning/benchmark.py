@@ -20,10 +20,12 @@ from rodforesight.core.policy import Frame
 
 
 def synthetic_history(size: int, history: int = 2, seed: int = 0) -> list[Frame]:
-    """``history`` frames with random 0..4 label images of ``size`` px in both views."""
+    """``history`` frames with random 0..4 label images of ``size`` px in both views, each with a perception
+    estimate near the entry (what a rollout's frames carry; a world model may start from it)."""
     rng = np.random.default_rng(seed)
-    return [Frame({v: rng.integers(0, 5, (size, size), dtype=np.uint8) for v in ("side", "wrist")}, True)
-            for _ in range(history)]
+    estimate = np.array([0.3, -0.2, -2.0, 0.5, -0.4])
+    return [Frame({v: rng.integers(0, 5, (size, size), dtype=np.uint8) for v in ("side", "wrist")}, True,
+                  estimate=estimate.copy()) for _ in range(history)]
 
 
 def bench_decision(policy_cls: Any, profile: str, threads: int, repeats: int = 11, k: int = 8) -> dict[str, Any]:
