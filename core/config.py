@@ -18,7 +18,7 @@ from typing import Any
 
 from .cases import CaseSetSpec
 from .errors import UserError
-from .materials import Material, material_table, materials_from_obj, read_materials_file
+from .materials import Material, materials_from_obj, read_materials_file
 from .registry import SLOT_ROLES, get_registry
 from .schema import Component, ConfigError, build
 from .specs import parse_value
@@ -119,8 +119,7 @@ class RunConfig:
         """The config's own materials (``materials`` table, filled from ``materials_file`` on load), validated;
         errors name material, field, value. The task carries them, so a case may name them."""
         try:
-            mats = tuple(materials_from_obj({"materials": self.materials}, "materials"))
-            material_table(mats)
+            mats = tuple(materials_from_obj({"materials": self.materials}, "materials"))  # refuses built-in names
         except UserError as exc:
             raise ConfigError(str(exc)) from None
         return mats
@@ -211,8 +210,6 @@ def load_config(
 
 
 def _with_file_materials(inline: Any, file: Any) -> dict[str, Any]:
-
-
     if not isinstance(file, str):
         raise ConfigError(f"materials_file={file!r} must be a string (a TOML or JSON file)")
     if not isinstance(inline, dict):

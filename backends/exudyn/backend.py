@@ -338,13 +338,16 @@ class _Model:
         if self.drive_motion is None:
             return self.drive_rest
         if self._drive_cache is None or self._drive_cache[0] != t:
-            from rodforesight.core.geometry import rotvec_to_matrix
-
             t0, dt = self.drive_t
-            f = min(1.0, max(0.0, (t - t0) / dt))
-            c0, R0, da, dR = self.drive_motion
-            self._drive_cache = (t, self.band_targets(c0 + f * da, rotvec_to_matrix(f * dR) @ R0))
+            self._drive_cache = (t, self.band_targets(*self.gripper_at(min(1.0, max(0.0, (t - t0) / dt)))))
         return self._drive_cache[1]
+
+    def gripper_at(self, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+        """The gripper pose (mm, rotation matrix) after ``fraction`` of the current control's motion."""
+        from rodforesight.core.geometry import rotvec_to_matrix
+
+        c0, R0, da, dR = self.drive_motion
+        return c0 + fraction * da, rotvec_to_matrix(fraction * dR) @ R0
 
     def contact_points(self, q: np.ndarray, v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (m, m/s) of every contact point for coordinates ``q``."""
@@ -628,7 +631,6 @@ class ExudynBackend(RodBackend):
         (:func:`~rodforesight.core.physics.limit.control_motion`): the gripper has then executed that
         fraction of its motion, and the arm holds that state for the rest of the control.
         """
-        from rodforesight.core.geometry import rotvec_to_matrix
 
         a = np.asarray(action, dtype=float)
         if not (dt > 0 and math.isfinite(dt)):
@@ -637,7 +639,6 @@ class ExudynBackend(RodBackend):
         if bad:
             return state, StepInfo(False, substeps=0, reason=bad)
         m = self._model(state.key)
-        dR = np.radians(a[3:])
         m.drive(state.gripper_position_mm, state.gripper_rotation, a, state.time, dt)
         steps = max(1, int(round(dt / self.options.step_size)))
         effort = {"steps": 0, "attempts": 0, "newton": 0}
@@ -658,8 +659,7 @@ class ExudynBackend(RodBackend):
         m.load(q, v)  # a later bisection trial may have left another state in the system (the end body's ω)
         force, count, gmin = m.contact_summary(q, v)
         strain = peak_bending_strain(m.positions(q) * 1e3, 0.5 * state.key.diameter_mm)
-        c_end = state.gripper_position_mm + fraction * a[:3]
-        R_end = rotvec_to_matrix(fraction * dR) @ state.gripper_rotation
+        c_end, R_end = m.gripper_at(fraction)
         new = ExudynState(state.time + dt, state.key, q, v, c_end, R_end, dict(state.meta),
                           end.grasp_force.copy(), end.grasp_torque.copy())
         F, M = float(np.linalg.norm(end.grasp_force)), float(np.linalg.norm(end.grasp_torque))

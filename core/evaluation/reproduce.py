@@ -159,8 +159,6 @@ def reproduce(base: dict[str, Any], out: Path, *, experiment: str | Path | Exper
     if bad:
         raise UserError(f"controller {bad[0]!r} is not in experiment {exp.source.name}; "
                         f"controllers: {', '.join(exp.controllers)}")
-    resolved = {ws: available(exp, profile=profile, weights=weights, weight_set=ws) for ws in
-                {r.weight_set for r in exp.rows}}
     out.mkdir(parents=True, exist_ok=True)
     reports: dict[str, Any] = {}
     previous = out / "report.json"
@@ -170,6 +168,8 @@ def reproduce(base: dict[str, Any], out: Path, *, experiment: str | Path | Exper
         except ValueError:
             reports = {}
     selected = [row for row in exp.rows if not only or row.name in only]
+    resolved = {ws: available(exp, profile=profile, weights=weights, weight_set=ws) for ws in
+                {r.weight_set for r in selected}}
     check_rows(selected, base, resolved, only_variants)
     t0 = time.perf_counter()
     for row in selected:
