@@ -41,9 +41,29 @@ def parse_assignments(pairs: Iterable[str], where: str) -> dict[str, Any]:
     return out
 
 
+def split_top_level(text: str, sep: str = ",") -> list[str]:
+    """``text`` split at each ``sep`` outside brackets, braces and quotes, so that a list or table value
+    (``checkpoints=["a", "b"]``) stays one piece."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth = max(depth - 1, 0)
+        elif ch == sep and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return parts
+
+
 def parse_options(text: str, where: str) -> dict[str, Any]:
-    """The options of ``k=v,k=v`` (empty text: none)."""
-    return parse_assignments(filter(None, (p.strip() for p in text.split(","))), f"{where}: option")
+    """The options of ``k=v,k=v`` (empty text: none); a value may be a list or table with commas inside."""
+    return parse_assignments(filter(None, (p.strip() for p in split_top_level(text))), f"{where}: option")
 
 
 def parse_component(spec: str, where: str, default: str | None = None) -> dict[str, Any]:
