@@ -103,15 +103,17 @@ def check_config_file(path: str | None) -> None:
         read_text_checked(path, "config file")
 
 
-def add_config_args(p: argparse.ArgumentParser) -> None:
-    """``--config FILE``, ``--set key=value`` (repeatable), ``--backend NAME``, ``--seed N``."""
+def add_config_args(p: argparse.ArgumentParser, seed_key: str = "seed", seed_help: str = "run seed") -> None:
+    """``--config FILE``, ``--set key=value`` (repeatable), ``--backend NAME``, ``--seed N``; ``--seed`` sets
+    ``seed_key`` (``cases.seed`` where the command draws case sets)."""
     p.add_argument("--config", help="TOML file merged over the defaults")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set task.rod.elements=40 (repeatable)")
     p.add_argument("--backend", help="physics backend by registered name (sets backend.type)")
     p.add_argument("--materials", metavar="FILE",
                    help="TOML or JSON file of further rod materials a case may name (sets materials_file)")
-    p.add_argument("--seed", type=nonneg_int, help="run seed (sets seed)")
+    p.add_argument("--seed", type=nonneg_int, help=f"{seed_help} (sets {seed_key})")
+    p.set_defaults(seed_key=seed_key)
 
 
 def add_controller_args(p: argparse.ArgumentParser) -> None:
@@ -142,7 +144,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     check_config_file(getattr(args, "config", None))
     overrides = list(getattr(args, "overrides", []) or []) + executor_overrides(args)
     if getattr(args, "seed", None) is not None:
-        overrides.append(f"seed={args.seed}")
+        overrides.append(f"{getattr(args, 'seed_key', 'seed')}={args.seed}")
     if getattr(args, "stage2", None) or getattr(args, "world_model", None):
         configured = load_config(getattr(args, "config", None), overrides, getattr(args, "backend", None),
                                  getattr(args, "materials", None))

@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cases", help="generate, list or validate case files")
     s = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     g = s.add_parser("generate", help="write every fixed case set (deterministic from cases.seed)")
-    add_config_args(g)
+    add_config_args(g, seed_key="cases.seed", seed_help="seed the case sets are drawn from")
     g.add_argument("--out", help="output folder (default: the committed case folder)")
     g.add_argument("--check", action="store_true", help="only check the committed files are byte-identical")
     g.set_defaults(func=generate)

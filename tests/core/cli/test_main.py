@@ -23,6 +23,14 @@ def test_cases_generate_writes_and_validates(tmp_path, capsys):
     assert "256 cases" in capsys.readouterr().out
 
 
+def test_cases_generate_seed_draws_other_cases(tmp_path):
+    assert main(["cases", "generate", "--out", str(tmp_path / "a"), "--seed", "5"]) == 0
+    assert main(["cases", "generate", "--out", str(tmp_path / "b"), "--set", "cases.seed=5"]) == 0
+    drawn = (tmp_path / "a" / "in_distribution.json").read_text()
+    assert drawn == (tmp_path / "b" / "in_distribution.json").read_text()
+    assert drawn != (cases_dir() / "in_distribution.json").read_text()
+
+
 def test_malformed_case_file_is_a_one_line_error(tmp_path, capsys):
     f = tmp_path / "c.json"
     f.write_text(json.dumps({"cases": [{"id": "x", "material": "steel"}]}))
